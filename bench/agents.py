@@ -53,7 +53,7 @@ def _worker_init() -> None:
 def run_one(job):
     """One (agent, episode) in a worker process; the env is reused across jobs."""
     global _ENV
-    from wmnav_plan.deploy.sim_episode import EpisodeSpec, run_sim_episode
+    from wmnav_plan.experiment.sim_episode import EpisodeSpec, run_sim_episode
     from wmnav_plan.interfaces import CameraSpec
     from wmnav_plan.policy.presets import build_agent
     from wmnav_plan.vlm.offline import OfflineVLM

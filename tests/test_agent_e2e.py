@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from wmnav_plan.deploy.sim_episode import EpisodeSpec, run_sim_episode
+from wmnav_plan.experiment.sim_episode import EpisodeSpec, run_sim_episode
 from wmnav_plan.interfaces import CameraSpec
 from wmnav_plan.policy.presets import WMNAV_PRESETS, build_agent
 from wmnav_plan.vlm.offline import OfflineVLM

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from wmnav_plan.deploy.cli import main
-from wmnav_plan.deploy.eval_store import read_rows
+from wmnav_plan.cli.main import main
+from wmnav_plan.experiment.eval_store import read_rows
 
 SMALL = ["--size", "128x96", "--steps", "3"]
 """Tiny episodes, the default (optimising) executor: its RRTConnect runs every attempt
@@ -98,8 +98,8 @@ def test_two_workers_give_the_same_results(serial, dataset, tmp_path):
 
 def test_reused_env_gives_the_results_of_a_fresh_one(dataset):
     """The second episode in an env that ran the first (same house) equals it in a new env."""
-    from wmnav_plan.deploy import eval_runner as er
-    from wmnav_plan.deploy.eval_cmd import load_jobs
+    from wmnav_plan.experiment import eval_runner as er
+    from wmnav_plan.cli.eval_cmd import load_jobs
 
     cfg = er.EvalConfig(episodes=str(dataset), width=128, height=96, max_steps=3)
     jobs, _ = load_jobs(cfg)
@@ -116,7 +116,7 @@ def test_reused_env_gives_the_results_of_a_fresh_one(dataset):
 
 
 def test_seed_depends_on_the_episode_id_only():
-    from wmnav_plan.deploy.eval_runner import episode_seed
+    from wmnav_plan.experiment.eval_runner import episode_seed
 
     assert episode_seed("7") == episode_seed("7") != episode_seed("8")
     assert 0 < episode_seed("") < 2**31
@@ -193,7 +193,7 @@ def test_bad_input_is_one_line_and_exit_code_2(dataset, tmp_path, capsys):
 
 
 def test_bad_input_from_the_command_line(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "wmnav_plan.deploy.cli", "eval", "--episodes",
+    p = subprocess.run([sys.executable, "-m", "wmnav_plan.cli.main", "eval", "--episodes",
                         str(tmp_path / "none.json.gz"), "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
@@ -230,7 +230,7 @@ def test_aggregate_intervals_and_causes():
 
 
 def test_store_ignores_a_partial_last_line_and_cuts_it(tmp_path):
-    from wmnav_plan.deploy.eval_store import EvalStore, dumps_row
+    from wmnav_plan.experiment.eval_store import EvalStore, dumps_row
 
     out = tmp_path / "s"
     out.mkdir()
@@ -247,7 +247,7 @@ def test_store_ignores_a_partial_last_line_and_cuts_it(tmp_path):
 
 
 def test_store_has_one_writer_at_a_time(tmp_path):
-    from wmnav_plan.deploy.eval_store import EvalStore, StoreError
+    from wmnav_plan.experiment.eval_store import EvalStore, StoreError
 
     first = EvalStore(tmp_path / "s")
     first.open("[eval]\n", resume=False, same_config=lambda old: "")

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from wmnav_plan.deploy.cli import main
-from wmnav_plan.deploy.eval_store import read_rows
+from wmnav_plan.cli.main import main
+from wmnav_plan.experiment.eval_store import read_rows
 
 pytestmark = pytest.mark.slow
 SMALL = ["--size", "128x96", "--steps", "2"]
@@ -35,7 +35,7 @@ def _dataset(path: Path) -> Path:
 
 
 def _eval(ds: Path, out: Path, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "wmnav_plan.deploy.cli", "eval", "--episodes", str(ds), "--out", str(out),
+    cmd = [sys.executable, "-m", "wmnav_plan.cli.main", "eval", "--episodes", str(ds), "--out", str(out),
            *SMALL, *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)

@@ -11,7 +11,7 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from wmnav_plan.deploy.cli import main
+from wmnav_plan.cli.main import main
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "path_analysis.ipynb"
 pytestmark = pytest.mark.slow

@@ -46,7 +46,7 @@ def test_importing_the_stack_does_not_load_pybullet():
         ".".join(("wmnav_plan",) + f.relative_to(ROOT / "src" / "wmnav_plan").with_suffix("").parts)
         .removesuffix(".__init__")
         for f in (ROOT / "src" / "wmnav_plan").rglob("*.py")
-        if "deploy" not in f.parts  # deploy attaches the stack to a robot (the simulator) on demand
+        if not {"cli", "experiment"} & set(f.parts)  # these attach the stack to the simulator on demand
     )
     code = "import importlib, sys\n" + "".join(f"importlib.import_module({m!r})\n" for m in modules) + \
         "print('pybullet' in sys.modules)"
@@ -55,7 +55,7 @@ def test_importing_the_stack_does_not_load_pybullet():
 
 
 def test_cli_help_lists_commands():
-    out = subprocess.run([sys.executable, "-m", "wmnav_plan.deploy.cli", "--help"], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "wmnav_plan.cli.main", "--help"], capture_output=True, text=True)
     assert out.returncode == 0
     for cmd in ("run", "episodes", "house"):
         assert cmd in out.stdout

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from wmnav_plan.deploy.cli import main
+from wmnav_plan.cli.main import main
 
 ray = pytest.importorskip("ray")
 pytestmark = pytest.mark.slow
@@ -45,7 +45,7 @@ def test_ray_eval_matches_a_local_run(cluster, tmp_path):
     ds = _dataset(tmp_path / "eps.json.gz")
     local, remote = tmp_path / "local", tmp_path / "ray"
     assert main(["eval", "--episodes", str(ds), "--out", str(local), *SMALL]) == 0
-    p = subprocess.run([sys.executable, "-m", "wmnav_plan.deploy.cli", "eval", "--episodes", str(ds), "--out",
+    p = subprocess.run([sys.executable, "-m", "wmnav_plan.cli.main", "eval", "--episodes", str(ds), "--out",
                         str(remote), *SMALL, "--ray", cluster], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "Ray cluster at" in p.stdout and "2 CPUs" in p.stdout

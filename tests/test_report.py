@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from wmnav_plan.deploy.cli import main
-from wmnav_plan.deploy.eval_store import dumps_row
+from wmnav_plan.cli.main import main
+from wmnav_plan.experiment.eval_store import dumps_row
 
 
 def fake_eval(d: Path, successes: list[bool], agent: str = "wmnav", complete: bool = True) -> Path:

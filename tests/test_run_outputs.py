@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from wmnav_plan.deploy.cli import main
+from wmnav_plan.cli.main import main
 from wmnav_plan.viz.heatmap import crop_known, map_picture
 from wmnav_plan.viz.video import EpisodeVideo
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fakevlm_server import FakeVLMServer
-from wmnav_plan.deploy.run_config import ConfigError, RunConfig
+from wmnav_plan.experiment.run_config import ConfigError, RunConfig
 from wmnav_plan.interfaces import VLMImage, VLMReply, VLMRequest
 from wmnav_plan.vlm.backends.cache import CachedVLM, request_key
 from wmnav_plan.vlm.backends.errors import BackendConfigError, VLMCacheMiss

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from fakevlm_server import FakeVLMServer
-from wmnav_plan.deploy import run_cmd
+from wmnav_plan.cli import run_cmd
 
 KEY = "sk-fake-e2e-8c41d2f09b6a4e11"
 KEY_ENV = "WMNAV_TEST_E2E_KEY"
@@ -149,7 +149,7 @@ def test_the_replayed_episode_has_the_identical_trajectory_and_metrics(recorded)
 def test_a_gemini_episode_runs_on_the_rest_shape(tmp_path, monkeypatch):
     from dataclasses import replace
 
-    from wmnav_plan.deploy.sim_episode import EpisodeSpec, run_sim_episode
+    from wmnav_plan.experiment.sim_episode import EpisodeSpec, run_sim_episode
     from wmnav_plan.interfaces import CameraSpec
     from wmnav_plan.policy.presets import build_agent
     from wmnav_plan.vlm.backends.factory import build_vlm

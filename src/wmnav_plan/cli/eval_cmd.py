@@ -7,7 +7,7 @@ Writes to --out: config.toml (the resolved configuration), episodes.jsonl (one l
 finished episode, appended as each finishes) and results.json (eval.aggregate of the
 selected episodes, sorted by episode_id, with the configuration). --resume skips the
 episodes already in episodes.jsonl; results never depend on --workers or Ray (see
-deploy.eval_runner). Ctrl-C keeps every finished episode and writes partial results.
+experiment.eval_runner). Ctrl-C keeps every finished episode and writes partial results.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ from typing import Any
 
 import tomli_w
 
-from .eval_runner import VLM_AGENTS, EpisodeJob, EvalConfig, WorkerCrashed, make_vlm, sigint_handler
-from .eval_store import EvalStore, StoreError
+from wmnav_plan.experiment.eval_runner import VLM_AGENTS, EpisodeJob, EvalConfig, WorkerCrashed, make_vlm, sigint_handler
+from wmnav_plan.experiment.eval_store import EvalStore, StoreError
 
 log = logging.getLogger(__name__)
 PROG = "wmnav-plan eval"
@@ -62,7 +62,7 @@ def resolve(args: argparse.Namespace) -> EvalConfig:
     from wmnav_plan.policy.stack import EXECUTORS
     from wmnav_sim.house.model import GOAL_CATEGORIES
 
-    from .run_config import SIM_CONFIGS
+    from wmnav_plan.experiment.run_config import SIM_CONFIGS
 
     try:
         width, height = (int(a) for a in str(args.size).lower().split("x"))
@@ -94,7 +94,7 @@ def resolve(args: argparse.Namespace) -> EvalConfig:
 def config_toml(cfg: EvalConfig) -> str:
     from wmnav_plan.policy.presets import wmnav_config
 
-    from .run_config import _plain
+    from wmnav_plan.experiment.run_config import _plain
 
     d: dict[str, Any] = {"eval": asdict(cfg)}
     if cfg.agent == "wmnav":
@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     except (EvalError, ValueError) as e:
         return _fail(e)
     if args.ray:
-        from .eval_runner import connect_ray
+        from wmnav_plan.experiment.eval_runner import connect_ray
 
         try:
             print(f"Ray cluster at {args.ray}: {connect_ray(args.ray)}", flush=True)
@@ -214,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _backend(args: argparse.Namespace, todo: list[EpisodeJob]):
-    from . import eval_runner
+    from wmnav_plan.experiment import eval_runner
 
     if not todo:
         if args.ray:
@@ -247,8 +247,8 @@ def build_results(cfg: EvalConfig, info: dict[str, Any], rows: list[dict[str, An
     from wmnav_plan.eval.aggregate import aggregate, sort_rows
     from wmnav_plan.policy.presets import wmnav_config
 
-    from .run_config import _plain
-    from .run_outputs import versions
+    from wmnav_plan.experiment.run_config import _plain
+    from wmnav_plan.experiment.run_outputs import versions
 
     out = aggregate(rows)
     out["complete"] = complete

@@ -21,7 +21,7 @@ from typing import Any
 
 from wmnav_plan.eval.aggregate import aggregate
 
-from .eval_store import CONFIG, EPISODES, RESULTS, StoreError, read_rows
+from wmnav_plan.experiment.eval_store import CONFIG, EPISODES, RESULTS, StoreError, read_rows
 
 PROG = "wmnav-plan report"
 

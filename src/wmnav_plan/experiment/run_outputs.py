@@ -1,4 +1,4 @@
-"""What a run writes while it goes and at its end (see deploy.run_cmd for the file list):
+"""What a run writes while it goes and at its end (see cli.run_cmd for the file list):
 per step a panorama_NN.jpg (the scored mosaic over the annotated chosen-direction image),
 a cvm_NN.png heatmap (agents with a CVM) and a frame of episode.mp4."""
 

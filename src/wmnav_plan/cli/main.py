@@ -16,11 +16,11 @@ import sys
 
 # sub-command -> (module, one-line help)
 _COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("wmnav_plan.deploy.run_cmd", "run one episode on the embedded defaults or a given house"),
-    "eval": ("wmnav_plan.deploy.eval_cmd", "evaluate an agent on an episodes file (results.json, resumable)"),
-    "report": ("wmnav_plan.deploy.report_cmd", "compare eval runs side by side (SR, SPL, soft SPL, DTG, with 95 percent intervals)"),
+    "run": ("wmnav_plan.cli.run_cmd", "run one episode on the embedded defaults or a given house"),
+    "eval": ("wmnav_plan.cli.eval_cmd", "evaluate an agent on an episodes file (results.json, resumable)"),
+    "report": ("wmnav_plan.cli.report_cmd", "compare eval runs side by side (SR, SPL, soft SPL, DTG, with 95 percent intervals)"),
     "episodes": ("wmnav_sim.episodes.cli", "make an ObjectNav dataset (Habitat json.gz)"),
-    "house": ("wmnav_plan.deploy.house_cmd", "generate or import a house; save its JSON and a top-down picture"),
+    "house": ("wmnav_plan.cli.house_cmd", "generate or import a house; save its JSON and a top-down picture"),
 }
 
 

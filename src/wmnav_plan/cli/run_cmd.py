@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .run_config import ConfigError, RunConfig
+from wmnav_plan.experiment.run_config import ConfigError, RunConfig
 
 log = logging.getLogger(__name__)
 
@@ -65,8 +65,8 @@ def resolve(args: argparse.Namespace) -> RunConfig:
 def run(args: argparse.Namespace) -> int:
     from wmnav_sim.house.io import HouseError
 
-    from .run_outputs import RunRecorder
-    from .sim_setup import SetupError, make_episode, make_env
+    from wmnav_plan.experiment.run_outputs import RunRecorder
+    from wmnav_plan.experiment.sim_setup import SetupError, make_episode, make_env
 
     try:
         cfg = resolve(args)
@@ -97,8 +97,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     from wmnav_plan.policy.presets import build_agent
 
-    from .sim_episode import run_sim_episode
-    from .sim_setup import stack_config
+    from wmnav_plan.experiment.sim_episode import run_sim_episode
+    from wmnav_plan.experiment.sim_setup import stack_config
 
     agent = build_agent(cfg.agent, vlm, cfg.preset, seed=cfg.seed)
     meter = usage_meter(vlm) if vlm is not None else None
