@@ -12,7 +12,8 @@ import pytest
 from shapely.geometry import Point, Polygon, box
 
 from wmnav_sim.house.generator import GeneratorConfig, check_connectivity, config_to_dict, generate_house
-from wmnav_sim.house.io import house_from_dict, house_to_dict, validate_house
+from wmnav_sim.house.io import house_from_dict, house_to_dict
+from wmnav_sim.house.validate import validate_house
 from wmnav_sim.house.model import DISTRACTOR_CATEGORIES, GOAL_CATEGORIES, ROOM_TYPES, House, HouseError
 from wmnav_sim.house.navgrid import build_navgrid
 

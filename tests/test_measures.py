@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from wmnav_plan.eval.metrics import soft_spl, spl
+from wmnav_plan.metrics import soft_spl, spl
 from wmnav_sim.episodes.measures import GoalIndex, HouseGoals, MeasureConfig, path_length
 from wmnav_sim.episodes.model import EpisodeError
 from wmnav_sim.house.model import HouseError, HouseObject

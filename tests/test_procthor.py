@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString, Point, Polygon
 
-from wmnav_sim.house.io import house_from_dict, house_to_dict, load_house, validate_house
+from wmnav_sim.house.io import house_from_dict, house_to_dict, load_house
+from wmnav_sim.house.validate import validate_house
 from wmnav_sim.house.model import GOAL_CATEGORIES, House, HouseError, HouseObject
 from wmnav_sim.house.navgrid import build_navgrid
 from wmnav_sim.house.procthor import (

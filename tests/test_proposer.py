@@ -13,7 +13,8 @@ from wmnav_plan.perception.depth import unproject
 from wmnav_plan.perception.navigability import compute_navigability
 from wmnav_plan.perception.occupancy import OccupancyMap
 from wmnav_plan.policy.proposer import ActionProposer, Candidate, ProposerConfig
-from wmnav_plan.viz.markers import RED, WHITE, draw_markers, marker_radius, turn_around_pixel
+from wmnav_plan.policy.markers import draw_markers, marker_radius, turn_around_pixel
+from wmnav_plan.viz.markers import RED, WHITE
 
 SPEC = CameraSpec(width=320, height=240)
 POSE = Pose2D(0.0, 0.0, 0.0)

@@ -21,7 +21,7 @@ the full set the subsampled view points of the episodes file are drawn from.
   object's footprint" (plus at most 0.1 m of grid path).
 - lenient_success(x, y), WMNav's rule: the same range test at the end of the episode,
   whether or not stop was called.
-- path_length, spl, soft_spl: see `wmnav_plan.eval.metrics`.
+- path_length, spl, soft_spl: see `wmnav_plan.metrics`.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
-from wmnav_plan.eval.metrics import soft_spl, spl
+from wmnav_plan.metrics import soft_spl, spl
 from wmnav_sim.house.model import GOAL_CATEGORIES, House, HouseError, HouseObject
 from wmnav_sim.house.navgrid import NavGrid, build_navgrid
 

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 if TYPE_CHECKING:
-    from .generator import GeneratorConfig
+    from .generator_config import GeneratorConfig
 
 GRID = 0.05
 """Layout grid, metres: room corners are multiples of it."""

@@ -19,7 +19,7 @@ from .floorplan import Rect
 from .placer import GAP, SIDE_YAW, Item, Placer, make_item
 
 if TYPE_CHECKING:
-    from .generator import GeneratorConfig
+    from .generator_config import GeneratorConfig
 
 # (side, end) of a corner -> the other side meeting there and its end (0 = lo, 1 = hi).
 _CORNER = {(0, 0): (3, 0), (0, 1): (1, 0), (2, 0): (3, 1), (2, 1): (1, 1),

@@ -18,7 +18,7 @@ from .floorplan import EPS, PUBLIC, Rect, plan_rects, room_types, snap, transfor
 from .model import Door, Wall
 
 if TYPE_CHECKING:
-    from .generator import GeneratorConfig
+    from .generator_config import GeneratorConfig
 
 
 @dataclass(frozen=True)

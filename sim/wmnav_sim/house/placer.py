@@ -26,7 +26,7 @@ import numpy as np
 from .floorplan import Rect
 
 if TYPE_CHECKING:
-    from .generator import GeneratorConfig
+    from .generator_config import GeneratorConfig
 
 SIDE_YAW = (-math.pi, -math.pi / 2.0, 0.0, math.pi / 2.0)
 """Yaw (radians) of a piece against side 0..3 (south, east, north, west) facing into the room."""

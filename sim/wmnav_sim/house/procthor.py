@@ -51,7 +51,7 @@ import numpy as np
 from shapely.geometry import Point as ShapelyPoint
 from shapely.geometry import Polygon
 
-from .io import validate_house
+from .validate import validate_house
 from .model import Door, House, HouseError, HouseObject, Point, Room, Wall
 from .navgrid import NavGrid, build_navgrid
 

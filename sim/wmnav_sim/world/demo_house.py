@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from ..house.io import validate_house
+from ..house.validate import validate_house
 from ..house.model import Door, House, HouseObject, Room, Wall
 
 Pt = tuple[float, float]

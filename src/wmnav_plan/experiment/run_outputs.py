@@ -18,7 +18,7 @@ from wmnav_plan.interfaces import Panorama
 from wmnav_plan.policy.records import StepRecord
 from wmnav_plan.policy.stack import NavStack
 from wmnav_plan.viz.heatmap import crop_known, map_picture, save_picture
-from wmnav_plan.viz.markers import draw_markers
+from wmnav_plan.policy.markers import draw_markers
 from wmnav_plan.viz.mosaic import panorama_mosaic
 from wmnav_plan.viz.video import EpisodeVideo, caption, fit
 

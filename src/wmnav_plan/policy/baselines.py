@@ -23,10 +23,10 @@ from wmnav_plan.perception.navigability import NavigabilityConfig, compute_navig
 from wmnav_plan.vlm.client import VLMClient
 from wmnav_plan.vlm.parsing import FALLBACK_MOVE
 from wmnav_plan.vlm.prompts import GOAL_NAMES
-from wmnav_plan.viz.markers import draw_markers
 
 from .detect import DetectorConfig, locate_goal
 from .frontier import nearest_frontier
+from .markers import draw_markers
 from .proposer import ActionProposer, ProposerConfig
 from .records import StepRecord, summarise_execution
 from .stack import NavStack

@@ -34,7 +34,8 @@ import numpy as np
 from wmnav_plan.interfaces import CameraView, Pose2D
 from wmnav_plan.perception.navigability import Navigability
 from wmnav_plan.perception.occupancy import OccupancyMap
-from wmnav_plan.viz.markers import MarkerStyle, turn_around_pixel
+
+from .markers import MarkerStyle, turn_around_pixel
 
 
 @dataclass

@@ -7,19 +7,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from wmnav_plan.control.drive import ExecutionReport
-
-
-@dataclass
-class VLMCall:
-    task: str
-    prompt: str
-    reply: str
-    status: str
-    """Parse status: "strict", "tolerant", "fallback", or "error" (no reply at all)."""
-    tokens_in: int = 0
-    tokens_out: int = 0
-    latency_s: float = 0.0
-    error: str = ""
+from wmnav_plan.vlm.records import VLMCall
 
 
 @dataclass

@@ -26,10 +26,10 @@ from wmnav_plan.perception.navigability import NavigabilityConfig, compute_navig
 from wmnav_plan.vlm.client import VLMClient
 from wmnav_plan.vlm.parsing import FALLBACK_MOVE
 from wmnav_plan.vlm.prompts import GOAL_NAMES
-from wmnav_plan.viz.markers import draw_markers
 from wmnav_plan.viz.mosaic import panorama_mosaic, semantic_mosaic
 from wmnav_plan.world_model.cvm import CuriosityValueMap, CVMConfig
 
+from .markers import draw_markers
 from .proposer import ActionProposer, Candidate, ProposerConfig
 from .records import StepRecord, summarise_execution
 from .stack import NavStack

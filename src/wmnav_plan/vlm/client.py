@@ -8,11 +8,11 @@ import logging
 import time
 
 from wmnav_plan.interfaces import VLM, VLMImage, VLMRequest
-from wmnav_plan.policy.records import StepRecord, VLMCall
 
 from .errors import VLMError
 from .parsing import ParseStats, ParseValue, fallback_value, parse_reply
 from .prompts import render, reply_schema
+from .records import CallLog, VLMCall
 
 log = logging.getLogger(__name__)
 
@@ -27,7 +27,7 @@ class VLMClient:
         self.errors = 0
         """Calls that got no reply at all (VLMError)."""
 
-    def ask(self, rec: StepRecord, task: str, template: str, images: list[VLMImage],
+    def ask(self, rec: CallLog, task: str, template: str, images: list[VLMImage],
             n_markers: int | None = None, **fields) -> ParseValue:
         """Render `template` with `fields`, ask `task`, return the parsed (or fallback) value;
         the call is appended to rec.vlm_calls."""
