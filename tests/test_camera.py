@@ -11,7 +11,8 @@ import pybullet as p
 import pytest
 from shapely.geometry import Point, Polygon
 
-from wmnav_plan.interfaces import PANORAMA_HEADINGS_DEG, CameraSpec
+from wmnav_plan.interfaces import CameraSpec
+from wmnav_plan.vocabulary import PANORAMA_HEADINGS_DEG
 from wmnav_sim.env import SimConfig, SimEnv
 from wmnav_sim.world.builder import build_house
 from wmnav_sim.world.camera import Camera, RenderConfig, camera_axes, pixel_rays, unproject

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 from test_navigability import make_view
 
-from wmnav_plan.interfaces import PANORAMA_HEADINGS_DEG, CameraSpec, Pose2D
+from wmnav_plan.interfaces import CameraSpec, Pose2D
 from wmnav_plan.perception.navigability import compute_navigability
 from wmnav_plan.world_model.cvm import CuriosityValueMap, CVMConfig
+from wmnav_plan.vocabulary import PANORAMA_HEADINGS_DEG
 
 SPEC = CameraSpec(width=160, height=120)
 log = logging.getLogger(__name__)

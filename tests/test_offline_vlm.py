@@ -476,7 +476,7 @@ def test_offline_vlm_imports_nothing_of_the_simulator():
                 assert m.split(".")[0] in {"__future__", "wmnav_plan", "numpy", "cv2", "json", "re", "math",
                                            "time", "logging", "dataclasses", "collections", "functools",
                                            "importlib", "pathlib"}, (name, m)
-                assert not m.startswith("wmnav_plan.") or m.startswith(("wmnav_plan.vlm", "wmnav_plan.interfaces")), \
+                assert not m.startswith("wmnav_plan.") or m.startswith(("wmnav_plan.vlm", "wmnav_plan.interfaces", "wmnav_plan.vocabulary")), \
                     (name, m)
     params = list(inspect.signature(OfflineVLM.complete).parameters)
     assert params == ["self", "request"]

@@ -23,9 +23,10 @@ import pybullet as p
 from shapely.geometry import Point, Polygon
 
 from wmnav_plan.interfaces import (
-    PANORAMA_HEADINGS_DEG, CameraSpec, CameraView, Odometry, Panorama, Pose2D, RobotSpec, SemanticLabel, StepResult,
+    CameraSpec, CameraView, Odometry, Panorama, Pose2D, RobotSpec, SemanticLabel, StepResult,
     VelocityCommand, wrap_angle,
 )
+from wmnav_plan.vocabulary import PANORAMA_HEADINGS_DEG
 
 from .house.model import House, HouseError
 from .world.builder import BuiltWorld, build_house

@@ -20,10 +20,6 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-PANORAMA_HEADINGS_DEG: tuple[float, ...] = (30.0, 90.0, 150.0, 210.0, 270.0, 330.0)
-"""Headings of the six panorama views, degrees CCW from the robot's heading (WMNav)."""
-
-
 def wrap_angle(a: float) -> float:
     """Wrap an angle in radians to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
@@ -109,7 +105,7 @@ class CameraView:
 @dataclass
 class Panorama:
     views: tuple[CameraView, ...]
-    """One view per entry of PANORAMA_HEADINGS_DEG, in that order."""
+    """One view per entry of vocabulary.PANORAMA_HEADINGS_DEG, in that order."""
     stamp: float
     """Robot clock time at capture, seconds."""
 
@@ -193,7 +189,7 @@ class Robot(Protocol):
         ...
 
     def capture_panorama(self) -> Panorama:
-        """The six views at PANORAMA_HEADINGS_DEG from the current heading."""
+        """The six views at vocabulary.PANORAMA_HEADINGS_DEG from the current heading."""
         ...
 
 

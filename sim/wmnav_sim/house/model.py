@@ -12,15 +12,12 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-GOAL_CATEGORIES: tuple[str, ...] = ("chair", "bed", "plant", "toilet", "tv_monitor", "sofa")
-"""ObjectNav goal categories (HM3D names)."""
+from wmnav_plan.vocabulary import GOAL_CATEGORIES, ROOM_TYPES
 
 DISTRACTOR_CATEGORIES: tuple[str, ...] = (
     "table", "cabinet", "fridge", "shelf", "dresser", "counter", "desk", "other",
 )
 """Non-goal furniture categories; "other" collects anything an importer cannot map."""
-
-ROOM_TYPES: tuple[str, ...] = ("bedroom", "bathroom", "kitchen", "living_room", "dining_room", "hallway")
 
 Point = tuple[float, float]
 

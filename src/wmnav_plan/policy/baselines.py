@@ -20,9 +20,9 @@ import numpy as np
 from wmnav_plan.control.drive import PolarAction
 from wmnav_plan.interfaces import VLMImage, wrap_angle
 from wmnav_plan.perception.navigability import NavigabilityConfig, compute_navigability
+from wmnav_plan.vocabulary import GOAL_NAMES
 from wmnav_plan.vlm.client import VLMClient
 from wmnav_plan.vlm.parsing import FALLBACK_MOVE
-from wmnav_plan.vlm.prompts import GOAL_NAMES
 
 from .detect import DetectorConfig, locate_goal
 from .frontier import nearest_frontier

@@ -25,8 +25,8 @@ from wmnav_plan.interfaces import CameraView, Panorama, VLMImage, wrap_angle
 from wmnav_plan.perception.navigability import NavigabilityConfig, compute_navigability
 from wmnav_plan.vlm.client import VLMClient
 from wmnav_plan.vlm.parsing import FALLBACK_MOVE
-from wmnav_plan.vlm.prompts import GOAL_NAMES
 from wmnav_plan.viz.mosaic import panorama_mosaic, semantic_mosaic
+from wmnav_plan.vocabulary import GOAL_NAMES
 from wmnav_plan.world_model.cvm import CuriosityValueMap, CVMConfig
 
 from .markers import draw_markers

@@ -10,16 +10,28 @@ import cv2
 import numpy as np
 
 from wmnav_plan.interfaces import Panorama
+from wmnav_plan.vocabulary import MOSAIC_SHAPE
+
+
+def _tile_size(pano: Panorama, width: int) -> tuple[int, int]:
+    """(tile height, tile width) in pixels of a mosaic `width` pixels wide."""
+    rows, cols = MOSAIC_SHAPE
+    if len(pano.views) != rows * cols:
+        raise ValueError(f"a panorama mosaic needs {rows * cols} views, got {len(pano.views)}")
+    tw = width // cols
+    h0, w0 = pano.views[0].rgb.shape[:2]
+    return int(round(tw * h0 / w0)), tw
+
+
+def _tiled(tiles: list[np.ndarray]) -> np.ndarray:
+    cols = MOSAIC_SHAPE[1]
+    return np.vstack([np.hstack(tiles[r * cols:(r + 1) * cols]) for r in range(MOSAIC_SHAPE[0])])
 
 
 def panorama_mosaic(pano: Panorama, scores: list[float] | None = None, width: int = 960) -> np.ndarray:
     """uint8 RGB mosaic of the six views (2 rows x 3 columns, row-major in heading order),
     `width` pixels wide, each tile labelled with its heading in degrees (and a score)."""
-    if len(pano.views) != 6:
-        raise ValueError(f"a panorama mosaic needs 6 views, got {len(pano.views)}")
-    tw = width // 3
-    h0, w0 = pano.views[0].rgb.shape[:2]
-    th = int(round(tw * h0 / w0))
+    th, tw = _tile_size(pano, width)
     tiles = []
     for k, view in enumerate(pano.views):
         tile = cv2.resize(view.rgb, (tw, th), interpolation=cv2.INTER_AREA).copy()
@@ -32,7 +44,7 @@ def panorama_mosaic(pano: Panorama, scores: list[float] | None = None, width: in
         cv2.putText(tile, label, (6, lh + 5), cv2.FONT_HERSHEY_SIMPLEX, scale, (200, 0, 0), 2, cv2.LINE_AA)
         cv2.rectangle(tile, (0, 0), (tw - 1, th - 1), (255, 255, 255), 2)
         tiles.append(tile)
-    return np.vstack([np.hstack(tiles[0:3]), np.hstack(tiles[3:6])])
+    return _tiled(tiles)
 
 
 def semantic_mosaic(pano: Panorama, width: int = 960) -> np.ndarray:
@@ -40,11 +52,7 @@ def semantic_mosaic(pano: Panorama, width: int = 960) -> np.ndarray:
     `panorama_mosaic(pano, width=width)` (2 x 3 tiles of width // 3 columns, row-major in
     heading order), resampled nearest-neighbour at pixel centres (ids are never blended).
     Raises ValueError when a view has no semantic image."""
-    if len(pano.views) != 6:
-        raise ValueError(f"a panorama mosaic needs 6 views, got {len(pano.views)}")
-    tw = width // 3
-    h0, w0 = pano.views[0].rgb.shape[:2]
-    th = int(round(tw * h0 / w0))
+    th, tw = _tile_size(pano, width)
     tiles = []
     for k, view in enumerate(pano.views):
         if view.semantic is None:
@@ -54,4 +62,4 @@ def semantic_mosaic(pano: Panorama, width: int = 960) -> np.ndarray:
         rows = np.minimum(((np.arange(th) + 0.5) * h / th).astype(int), h - 1)
         cols = np.minimum(((np.arange(tw) + 0.5) * w / tw).astype(int), w - 1)
         tiles.append(sem[rows[:, None], cols[None, :]].astype(np.int32))
-    return np.vstack([np.hstack(tiles[0:3]), np.hstack(tiles[3:6])])
+    return _tiled(tiles)

@@ -23,12 +23,13 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Iterator, Literal
 
+from wmnav_plan.vocabulary import PANORAMA_ANGLES
 from wmnav_plan.vlm.jsonish import MISSING, as_bool, as_int, as_text, get_key, read_values, walk
 from wmnav_plan.vlm.prompts import REPLY_SCHEMAS, reply_schema, schema_errors
 
 log = logging.getLogger(__name__)
 
-ANGLES: tuple[int, ...] = (30, 90, 150, 210, 270, 330)
+ANGLES: tuple[int, ...] = PANORAMA_ANGLES
 """The six panorama directions a predict reply scores, degrees."""
 FALLBACK_SCORE = 5
 """Score given to a direction the reply does not score validly (and to all on fallback)."""

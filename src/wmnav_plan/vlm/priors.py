@@ -15,11 +15,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-GOAL_CATEGORIES: tuple[str, ...] = ("chair", "bed", "plant", "toilet", "tv_monitor", "sofa")
-"""The ObjectNav goal categories (HM3D names)."""
-
-ROOM_TYPES: tuple[str, ...] = ("bedroom", "bathroom", "kitchen", "living_room", "dining_room", "hallway")
-"""Room types the priors know."""
+from wmnav_plan.vocabulary import GOAL_CATEGORIES, ROOM_TYPES
 
 UNKNOWN_PRIOR = 0.1
 """P(goal | a room type or object category the table lacks): low, non-zero."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import re
 
-from wmnav_plan.vlm.priors import GOAL_CATEGORIES
+from wmnav_plan.vocabulary import GOAL_CATEGORIES, ROOM_NAMES
 
 ROOM_PATTERNS: dict[str, re.Pattern[str]] = {
     "bedroom": re.compile(r"\bbed[ _]?rooms?\b", re.I),
@@ -26,12 +26,6 @@ ROOM_PATTERNS: dict[str, re.Pattern[str]] = {
     "hallway": re.compile(r"\bhall(?:way)?s?\b|\bcorridors?\b", re.I),
 }
 """Room type -> how it is written in free text."""
-
-ROOM_NAMES: dict[str, str] = {
-    "bedroom": "bedroom", "bathroom": "bathroom", "kitchen": "kitchen", "living_room": "living room",
-    "dining_room": "dining room", "hallway": "hallway",
-}
-"""Room type -> its plain name in replies."""
 
 _NONE_VALUES = {"", "none", "(none)", "n/a", "-", "null", "no subtask yet", "nothing yet"}
 

@@ -4,7 +4,8 @@ Templates are `str.format` texts with named fields. Every template uses `{goal}`
 plain name, "TV monitor") and `{goal_category}` (its key, "tv_monitor", for the
 machine-readable `Goal category: <key>` line). Callers pass one field for both: `goal=` with
 the category key (a plain name is accepted too); `render` fills the two. So the caller-facing
-fields of a template (`template_fields`) contain `goal`, never `goal_category`.
+fields of a template (`template_fields`) contain `goal`, never `goal_category`. The panorama's
+layout and angles (`VOCABULARY_FIELDS`) are filled by `render` too.
 """
 
 from __future__ import annotations
@@ -16,15 +17,7 @@ import re
 import string
 from typing import Any
 
-GOAL_NAMES: dict[str, str] = {
-    "chair": "chair",
-    "bed": "bed",
-    "plant": "potted plant",
-    "toilet": "toilet",
-    "tv_monitor": "TV monitor",
-    "sofa": "sofa",
-}
-"""Goal category key -> the plain name used in prompt wording."""
+from wmnav_plan.vocabulary import GOAL_NAMES, MOSAIC_SHAPE, PANORAMA_ANGLES
 
 TEMPLATE_TASK: dict[str, str] = {
     "predict": "predict",
@@ -40,8 +33,19 @@ TEMPLATE_TASK: dict[str, str] = {
 PACKAGE = "wmnav_prompts"
 """The package the template files ship in."""
 
+_ROWS = [PANORAMA_ANGLES[r * MOSAIC_SHAPE[1]:(r + 1) * MOSAIC_SHAPE[1]] for r in range(MOSAIC_SHAPE[0])]
+VOCABULARY_FIELDS: dict[str, str] = {
+    "mosaic_layout": f"{MOSAIC_SHAPE[0]}x{MOSAIC_SHAPE[1]}",
+    "angles": " ".join(map(str, PANORAMA_ANGLES)),
+    "top_row_angles": ", ".join(map(str, _ROWS[0])),
+    "bottom_row_angles": ", ".join(map(str, _ROWS[-1])),
+    "first_angle": str(PANORAMA_ANGLES[0]),
+    "last_angle": str(PANORAMA_ANGLES[-1]),
+}
+"""Fields every template may use that `render` fills from `wmnav_plan.vocabulary` (the
+panorama's mosaic layout and angles); callers never pass them."""
 _DERIVED = "goal_category"
-_PANORAMA_ANGLES = [30, 90, 150, 210, 270, 330]
+_FILLED = {_DERIVED, *VOCABULARY_FIELDS}
 
 
 def _reason_object(key: str, key_schema: dict) -> dict:
@@ -64,7 +68,7 @@ REPLY_SCHEMAS: dict[str, dict] = {
                 "items": {
                     "type": "object",
                     "properties": {
-                        "angle": {"type": "integer", "enum": list(_PANORAMA_ANGLES)},
+                        "angle": {"type": "integer", "enum": list(PANORAMA_ANGLES)},
                         "score": {"type": "integer", "minimum": 0, "maximum": 10},
                         "explanation": {"type": "string"},
                     },
@@ -172,7 +176,7 @@ def _placeholders(name: str) -> frozenset[str]:
 
 def template_fields(name: str) -> set[str]:
     """The fields a caller passes to `render(name, ...)` (always including `goal`)."""
-    return (set(_placeholders(name)) - {_DERIVED}) | {"goal"}
+    return (set(_placeholders(name)) - _FILLED) | {"goal"}
 
 
 def goal_category(goal: str) -> str:
@@ -200,7 +204,7 @@ def render(name: str, **fields: str | int) -> str:
     if "n_markers" in fields and (not isinstance(fields["n_markers"], int) or fields["n_markers"] < 0):
         raise ValueError(f"template {name!r}: n_markers must be an int >= 0, got {fields['n_markers']!r}")
     key = goal_category(str(fields["goal"]))
-    values = {**fields, "goal": GOAL_NAMES[key], _DERIVED: key}
+    values = {**fields, **VOCABULARY_FIELDS, "goal": GOAL_NAMES[key], _DERIVED: key}
     text = template(name).format(**{k: values[k] for k in _placeholders(name)})
     text = re.sub(r"\n[ \t]*\n(?:[ \t]*\n)+", "\n\n", text)  # an empty paragraph field leaves no gap
     return text.strip() + "\n"
