@@ -10,12 +10,12 @@ import pytest
 from exec_maps import two_rooms
 from scipy.integrate import solve_ivp
 
+from wmnav_plan.grid import densify
 from wmnav_plan.planning.gridmap import GridMap
 from wmnav_plan.planning.ompl_planner import OMPLPlanner
 from wmnav_plan.planning.trajopt import (
     TrajectoryOptimizer,
     TrajOptConfig,
-    densify,
     time_parametrize,
 )
 

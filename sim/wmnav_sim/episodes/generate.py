@@ -27,6 +27,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from wmnav_plan.interfaces import CameraSpec, RobotSpec
+
 from wmnav_sim.house.model import GOAL_CATEGORIES, House, HouseError
 
 from .measures import HouseGoals, MeasureConfig
@@ -56,13 +58,13 @@ class EpisodeConfig:
     """Seed of all sampling."""
     resolution: float = 0.05
     """Nav-grid cell size, metres."""
-    robot_radius: float = 0.18
+    robot_radius: float = RobotSpec().radius
     """Robot radius for the nav grid, metres."""
-    robot_height: float = 0.88
+    robot_height: float = RobotSpec().height
     """Robot height (objects with a lower bottom block it), metres."""
     goal_radius: float = 1.0
     """View points / goal region: within this distance of an instance footprint, metres."""
-    eye_height: float = 0.88
+    eye_height: float = CameraSpec().height_m
     """Camera height for the in-sight test of view points and the goal region, metres."""
     view_point_spacing: float = 0.25
     """Lattice spacing for subsampling view points, metres."""

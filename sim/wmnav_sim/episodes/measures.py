@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
+from wmnav_plan.interfaces import CameraSpec, RobotSpec
 from wmnav_plan.metrics import soft_spl, spl
 from wmnav_sim.house.model import GOAL_CATEGORIES, House, HouseError, HouseObject
 from wmnav_sim.house.navgrid import NavGrid, build_navgrid
@@ -53,11 +54,11 @@ class MeasureConfig:
     """If the house start is not navigable, use the nearest navigable cell this near, metres."""
     resolution: float = 0.05
     """Nav-grid cell size, metres."""
-    robot_radius: float = 0.18
+    robot_radius: float = RobotSpec().radius
     """Robot footprint radius for the nav grid, metres."""
-    robot_height: float = 0.88
+    robot_height: float = RobotSpec().height
     """Objects whose bottom is below this block the robot, metres."""
-    eye_height: float = 0.88
+    eye_height: float = CameraSpec().height_m
     """Camera height for the in-sight test of the goal region, metres."""
 
 

@@ -18,11 +18,24 @@ from dataclasses import replace
 
 import numpy as np
 
+from wmnav_plan.interfaces import CameraSpec
+
 from wmnav_sim.house.model import House, HouseObject
 from wmnav_sim.house.navgrid import NavGrid, build_navgrid
 
 from .model import ViewPoint
 
+
+
+def _hits(grid: NavGrid, obstacles: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """bool, shaped like xs: the world points (xs, ys) that fall in an `obstacles` cell or off
+    the grid."""
+    i, j = grid.frame.cells(xs, ys)
+    h, w = grid.shape
+    inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+    hit = ~inside
+    hit[inside] = obstacles[i[inside], j[inside]]
+    return hit
 
 def outline_samples(obj: HouseObject, spacing: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
     """Points on the footprint outline (N, 2) and their edge's outward unit normal (N, 2),
@@ -59,14 +72,8 @@ def visibility(grid: NavGrid, obstacles: np.ndarray, viewer: tuple[float, float]
     t = np.linspace(0.0, 1.0, n)[None, :] * t_end[:, None]
     sx = vx + t * (p[:, 0:1] - vx)
     sy = vy + t * (p[:, 1:2] - vy)
-    j = np.floor((sx - grid.origin[0]) / grid.resolution).astype(np.int64)
-    i = np.floor((sy - grid.origin[1]) / grid.resolution).astype(np.int64)
-    h, w = grid.shape
-    inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-    hit = ~inside
-    hit[inside] = obstacles[i[inside], j[inside]]
     out = facing.copy()
-    out[facing] = ~hit.any(axis=1)
+    out[facing] = ~_hits(grid, obstacles, sx, sy).any(axis=1)
     return out
 
 
@@ -81,7 +88,7 @@ def structure_mask(house: House, grid: NavGrid) -> np.ndarray:
 
 
 def sight_obstacles(grid: NavGrid, structure: np.ndarray, house: House, obj: HouseObject,
-                    eye_height: float = 0.88) -> np.ndarray:
+                    eye_height: float = CameraSpec().height_m) -> np.ndarray:
     """bool (H, W): cells that hide `obj` from a camera `eye_height` metres up, in 2-D:
     `structure` (walls, off-floor) plus the footprints of other objects standing below eye
     height (bottom < eye_height) whose top reaches min(top of obj, eye_height), so a TV on a
@@ -106,8 +113,7 @@ def in_sight(grid: NavGrid, obj: HouseObject, cells: np.ndarray, obstacles: np.n
     if len(ii) == 0:
         return out
     res = grid.resolution
-    x = grid.origin[0] + (jj + 0.5) * res
-    y = grid.origin[1] + (ii + 0.5) * res
+    x, y = grid.frame.centres(ii, jj)
     # nearest footprint point, in the object's frame: clamp to the box
     c, s = math.cos(obj.yaw), math.sin(obj.yaw)
     dx, dy = x - obj.center[0], y - obj.center[1]
@@ -118,12 +124,7 @@ def in_sight(grid: NavGrid, obj: HouseObject, cells: np.ndarray, obstacles: np.n
     n = max(2, int(math.ceil(float(lengths.max()) / (res / 2.0))) + 1)
     t_end = np.clip(1.0 - (0.5 * res) / np.maximum(lengths, 1e-9), 0.0, 1.0)
     t = np.linspace(0.0, 1.0, n)[None, :] * t_end[:, None]
-    sj = np.floor((x[:, None] + t * (px - x)[:, None] - grid.origin[0]) / res).astype(np.int64)
-    si = np.floor((y[:, None] + t * (py - y)[:, None] - grid.origin[1]) / res).astype(np.int64)
-    h, w = grid.shape
-    inside = (si >= 0) & (si < h) & (sj >= 0) & (sj < w)
-    hit = ~inside
-    hit[inside] = obstacles[si[inside], sj[inside]]
+    hit = _hits(grid, obstacles, x[:, None] + t * (px - x)[:, None], y[:, None] + t * (py - y)[:, None])
     out[ii, jj] = ~hit.any(axis=1)
     return out
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 
+from wmnav_plan.interfaces import RobotSpec
+
 
 def _default_areas() -> dict[str, tuple[float, float]]:
     return {"living_room": (14.0, 28.0), "kitchen": (7.0, 13.0), "dining_room": (9.0, 15.0),
@@ -55,9 +57,9 @@ class GeneratorConfig:
     """Wall height, metres."""
     wall_thickness: float = 0.1
     """Full wall thickness, metres."""
-    robot_radius: float = 0.18
+    robot_radius: float = RobotSpec().radius
     """Robot radius used by the connectivity check, metres."""
-    robot_height: float = 0.88
+    robot_height: float = RobotSpec().height
     """Robot height used by the connectivity check (objects whose bottom is lower block), metres."""
     grid_resolution: float = 0.05
     """Cell size of the navigation grid of the connectivity check, metres."""

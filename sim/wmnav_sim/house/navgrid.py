@@ -27,6 +27,9 @@ from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import Polygon
 
+from wmnav_plan.grid import GridFrame
+from wmnav_plan.interfaces import RobotSpec
+
 from .model import House, HouseObject
 
 # 16-neighbour moves (di, dj) with the intermediate cells the straight segment crosses.
@@ -62,12 +65,15 @@ class NavGrid:
     def shape(self) -> tuple[int, int]:
         return self.free.shape  # type: ignore[return-value]
 
+    def __post_init__(self) -> None:
+        self.frame = GridFrame((float(self.origin[0]), float(self.origin[1])), float(self.resolution))
+        """The grid's placement in the world (wmnav_plan.grid)."""
+
     def to_cell(self, x: float, y: float) -> tuple[int, int]:
-        return (int(math.floor((y - self.origin[1]) / self.resolution)),
-                int(math.floor((x - self.origin[0]) / self.resolution)))
+        return self.frame.to_cell(x, y)
 
     def to_world(self, i: int, j: int) -> tuple[float, float]:
-        return (self.origin[0] + (j + 0.5) * self.resolution, self.origin[1] + (i + 0.5) * self.resolution)
+        return self.frame.to_world(i, j)
 
     def in_bounds(self, i: int, j: int) -> bool:
         return 0 <= i < self.shape[0] and 0 <= j < self.shape[1]
@@ -197,8 +203,8 @@ def blocks_robot(obj: HouseObject, robot_height: float) -> bool:
     return obj.z_range[0] < robot_height
 
 
-def build_navgrid(house: House, resolution: float = 0.05, robot_radius: float = 0.18,
-                  robot_height: float = 0.88, margin: float = 0.5) -> NavGrid:
+def build_navgrid(house: House, resolution: float = 0.05, robot_radius: float = RobotSpec().radius,
+                  robot_height: float = RobotSpec().height, margin: float = 0.5) -> NavGrid:
     """Rasterise a house into free and navigable cells (see module docstring)."""
     xmin, ymin, xmax, ymax = house.bounds()
     x0, y0 = xmin - margin, ymin - margin

@@ -51,9 +51,11 @@ import numpy as np
 from shapely.geometry import Point as ShapelyPoint
 from shapely.geometry import Polygon
 
-from .validate import validate_house
+from wmnav_plan.interfaces import RobotSpec
+
 from .model import Door, House, HouseError, HouseObject, Point, Room, Wall
 from .navgrid import NavGrid, build_navgrid
+from .validate import validate_house
 
 logger = logging.getLogger(__name__)
 
@@ -92,9 +94,9 @@ class ImportConfig:
     """Objects whose largest box extent is below this are dropped as clutter, metres."""
     resolution: float = 0.05
     """Nav-grid cell size for the reachability checks, metres."""
-    robot_radius: float = 0.18
+    robot_radius: float = RobotSpec().radius
     """Robot radius for the reachability checks, metres."""
-    robot_height: float = 0.88
+    robot_height: float = RobotSpec().height
     """Robot height, metres: objects whose bottom is above it do not block."""
     goal_reach_distance: float = 1.0
     """A goal object is reachable when a navigable cell of the start's component lies within

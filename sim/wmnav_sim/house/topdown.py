@@ -17,6 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from wmnav_plan.interfaces import RobotSpec
+
 from .model import DISTRACTOR_CATEGORIES, GOAL_CATEGORIES, ROOM_TYPES, House, HouseError, HouseObject, Wall
 
 Color = tuple[int, int, int]
@@ -193,7 +195,7 @@ def render_topdown(house: House, resolution: float = 0.02, *, margin: float = 0.
             _text(img, label, (c[0] + int(0.1 * ppm), c[1] - int(0.1 * ppm)), scale, tuple(int(v) for v in color))
     sx, sy, syaw = house.start
     tip = (sx + 0.5 * math.cos(syaw), sy + 0.5 * math.sin(syaw))
-    cv2.circle(img, _px(fr, (sx, sy)), max(2, int(round(0.18 * ppm))), START_COLOR, max(1, int(0.03 * ppm)), cv2.LINE_AA)
+    cv2.circle(img, _px(fr, (sx, sy)), max(2, int(round(RobotSpec().radius * ppm))), START_COLOR, max(1, int(0.03 * ppm)), cv2.LINE_AA)
     cv2.arrowedLine(img, _px(fr, (sx, sy)), _px(fr, tip), START_COLOR, max(1, int(round(0.04 * ppm))), cv2.LINE_AA,
                     tipLength=0.35)
     return _add_legend(img, house) if legend else img

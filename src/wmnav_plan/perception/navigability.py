@@ -5,7 +5,7 @@ Geometry (perception.depth's pinhole model): the optical centre is above the rob
 centre, so every pixel's ray projects onto the floor as a half-line from the camera's ground
 point (the robot-frame origin) at a bearing that does not depend on the depth. A pixel is
 - floor: its point's height |z| <= floor_tolerance (VLMnav: 0.2 m);
-- obstacle: a surface with floor_tolerance < z <= obstacle_max_height (robot height plus a
+- obstacle: a surface with floor_tolerance < z <= the camera's height + obstacle_margin (a
   margin; higher points, e.g. a ceiling, block nothing), or with z < -floor_tolerance (a drop,
   when mark_drops; placed where its ray crosses the floor plane), or a reading at the near
   clip (something closer than min_depth, when near_is_obstacle);
@@ -36,8 +36,9 @@ from wmnav_plan.perception.depth import camera_rotation, pixel_rays
 class NavigabilityConfig:
     floor_tolerance: float = 0.2
     """Points with |height| <= this are floor, metres (VLMnav: 0.2)."""
-    obstacle_max_height: float = 0.98
-    """Highest point that blocks the robot (height 0.88 m + 0.1 m margin), metres."""
+    obstacle_margin: float = 0.1
+    """Points up to this far above the camera's optical centre (CameraSpec.height_m, the
+    robot's height) block the robot, metres; higher ones (a ceiling) block nothing."""
     mark_drops: bool = True
     """Points below -floor_tolerance (a hole, stairs down) are obstacles."""
     near_is_obstacle: bool = True
@@ -199,7 +200,7 @@ def compute_navigability(view: CameraView, config: NavigabilityConfig | None = N
     r = dd * g.rh
     tol = cfg.floor_tolerance
     floor = hit & (np.abs(z) <= tol)
-    obstacle = hit & (z > tol) & (z <= cfg.obstacle_max_height)
+    obstacle = hit & (z > tol) & (z <= spec.height_m + cfg.obstacle_margin)
     if cfg.mark_drops:
         drop = (hit | far) & (z < -tol)
         obstacle |= drop

@@ -38,7 +38,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from wmnav_plan.interfaces import CameraView, Pose2D, wrap_angle
+from wmnav_plan.grid import GridFrame, Gridded
+from wmnav_plan.interfaces import CameraView, Pose2D, RobotSpec, wrap_angle
 from wmnav_plan.perception.depth import join_neighbours, unproject
 
 log = logging.getLogger(__name__)
@@ -62,8 +63,8 @@ class OccupancyConfig:
     """Points with |z| below this are floor, metres."""
     obstacle_min_height: float = 0.1
     """Lowest obstacle point above the floor, metres."""
-    obstacle_max_height: float = 0.98
-    """Highest obstacle point (robot height 0.88 + margin), metres."""
+    obstacle_max_height: float = RobotSpec().height + 0.1
+    """Highest obstacle point (the robot's height + 0.1 m margin), metres."""
     mark_drops: bool = True
     """Points below -floor_tolerance (a hole or stairs down) mark obstacles."""
     free_max_height: float = 0.1
@@ -86,7 +87,7 @@ class OccupancyConfig:
     """Lower clamp of the log-odds."""
     logodds_max: float = 3.5
     """Upper clamp of the log-odds."""
-    robot_radius: float = 0.18
+    robot_radius: float = RobotSpec().radius
     """Robot footprint radius, metres."""
     inflation_margin: float = 0.05
     """Safety margin added to the robot radius for the inflated layer, metres."""
@@ -135,15 +136,17 @@ def _disc_offsets(radius_cells: float) -> tuple[np.ndarray, np.ndarray]:
     return di[m], dj[m]
 
 
-class OccupancyMap:
+class OccupancyMap(Gridded):
     """Occupancy, inflated and explored layers, grown as the robot moves (see module doc)."""
+
+    _no_frame_yet = "integrate a view first"
 
     def __init__(self, config: OccupancyConfig | None = None) -> None:
         self.config = config or OccupancyConfig()
         cfg = self.config
         if cfg.resolution <= 0 or cfg.stride < 1 or cfg.explored_rays < 1:
             raise ValueError(f"invalid OccupancyConfig: {cfg}")
-        self._origin: tuple[float, float] | None = None
+        self._frame: GridFrame | None = None
         self._logodds, self._state = np.zeros((0, 0), np.float32), np.zeros((0, 0), np.int8)
         self._zmin = np.zeros((0, 0), np.float32)  # lowest obstacle point per cell, inf = none
         self._observed, self._explored, self._inflated = (np.zeros((0, 0), bool) for _ in range(3))
@@ -161,13 +164,6 @@ class OccupancyMap:
     @property
     def resolution(self) -> float:
         return self.config.resolution
-
-    @property
-    def origin(self) -> tuple[float, float]:
-        """World (x, y) of the lower-left corner, metres."""
-        if self._origin is None:
-            raise RuntimeError("OccupancyMap has no extent yet: integrate a view first")
-        return self._origin
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -194,24 +190,8 @@ class OccupancyMap:
         """float32 (H, W) occupancy log-odds (live array)."""
         return self._logodds
 
-    def to_cell(self, x: float, y: float) -> tuple[int, int]:
-        """(row i, column j) of the cell containing world (x, y); may be out of bounds."""
-        x0, y0 = self.origin
-        return int(math.floor((y - y0) / self.resolution)), int(math.floor((x - x0) / self.resolution))
-
-    def to_world(self, i: int, j: int) -> tuple[float, float]:
-        """World (x, y) of the centre of cell (i, j), metres."""
-        x0, y0 = self.origin
-        return x0 + (j + 0.5) * self.resolution, y0 + (i + 0.5) * self.resolution
-
     def in_bounds(self, i: int, j: int) -> bool:
         return 0 <= i < self.shape[0] and 0 <= j < self.shape[1]
-
-    def cells(self, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Vectorised to_cell: int arrays (i, j), possibly out of bounds."""
-        x0, y0 = self.origin
-        return (np.floor((np.asarray(ys) - y0) / self.resolution).astype(np.int64),
-                np.floor((np.asarray(xs) - x0) / self.resolution).astype(np.int64))
 
     # -- queries --------------------------------------------------------------------------
     def free_mask(self, unknown_is_free: bool = False) -> np.ndarray:
@@ -224,7 +204,7 @@ class OccupancyMap:
 
     def is_free(self, x: float, y: float, unknown_is_free: bool = False) -> bool:
         """Whether the robot's centre may be at world (x, y); off the map counts as unknown."""
-        if self._origin is None:
+        if self._frame is None:
             return unknown_is_free
         i, j = self.to_cell(x, y)
         if not self.in_bounds(i, j):
@@ -235,7 +215,7 @@ class OccupancyMap:
         return bool(s == FREE or (unknown_is_free and s == UNKNOWN))
 
     def is_explored(self, x: float, y: float) -> bool:
-        if self._origin is None:
+        if self._frame is None:
             return False
         i, j = self.to_cell(x, y)
         return self.in_bounds(i, j) and bool(self._explored[i, j])
@@ -243,7 +223,7 @@ class OccupancyMap:
     def explored_fraction_near(self, x: float, y: float, radius: float) -> float:
         """Fraction of cells with centres within `radius` metres of (x, y) that are explored
         (cells off the map count as unexplored)."""
-        if self._origin is None:
+        if self._frame is None:
             return 0.0
         di, dj = _disc_offsets(max(radius, 0.0) / self.resolution)
         i0, j0 = self.cells(np.array([x]), np.array([y]))
@@ -258,12 +238,12 @@ class OccupancyMap:
     # -- growth ---------------------------------------------------------------------------
     def _ensure_covers(self, xmin: float, ymin: float, xmax: float, ymax: float) -> None:
         cfg, res = self.config, self.config.resolution
-        if self._origin is None:
+        if self._frame is None:
             n = int(math.ceil(cfg.initial_size / res))
             cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
-            self._origin = (cx - 0.5 * n * res, cy - 0.5 * n * res)
+            self._frame = GridFrame((cx - 0.5 * n * res, cy - 0.5 * n * res), res)
             self._allocate((n, n), (0, 0))
-        (x0, y0), (h, w) = self._origin, self.shape
+        (x0, y0), (h, w) = self.origin, self.shape
         lo_j, lo_i = math.floor((xmin - x0) / res), math.floor((ymin - y0) / res)
         hi_j, hi_i = math.ceil((xmax - x0) / res), math.ceil((ymax - y0) / res)
         if lo_i >= 0 and lo_j >= 0 and hi_i <= h and hi_j <= w:
@@ -278,9 +258,9 @@ class OccupancyMap:
             raise ValueError(f"occupancy map would grow to {new_shape[1] * res:.1f} x {new_shape[0] * res:.1f} m "
                              f"(max_size {cfg.max_size} m) to reach ({xmin:.1f}..{xmax:.1f}, "
                              f"{ymin:.1f}..{ymax:.1f}): is the pose estimate diverging?")
-        self._origin = (x0 - pad_j0 * res, y0 - pad_i0 * res)
+        self._frame = GridFrame((x0 - pad_j0 * res, y0 - pad_i0 * res), res)
         self._allocate(new_shape, (pad_i0, pad_j0))
-        log.debug("occupancy map grown to %s cells, origin %s", new_shape, self._origin)
+        log.debug("occupancy map grown to %s cells, origin %s", new_shape, self.origin)
 
     def _allocate(self, shape: tuple[int, int], offset: tuple[int, int]) -> None:
         oi, oj = offset
@@ -358,7 +338,7 @@ class OccupancyMap:
         state = np.asarray(state, dtype=np.int8)
         if state.ndim != 2 or state.size == 0:
             raise ValueError(f"state must be a non-empty 2-D array, got shape {state.shape}")
-        m._origin = (float(origin[0]), float(origin[1]))
+        m._frame = GridFrame((float(origin[0]), float(origin[1])), m.config.resolution)
         m._allocate(state.shape, (0, 0))
         cfg = m.config
         m._observed = state >= 0

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from wmnav_plan.grid import densify, polyline_length
 from wmnav_plan.planning.gridmap import GridMap
 
 
@@ -79,20 +80,12 @@ def _string_pull(grid: GridMap, pts: np.ndarray) -> np.ndarray:
     return np.asarray(out)
 
 
-def _densify(pts: np.ndarray, spacing: float) -> np.ndarray:
-    out = [pts[:1]]
-    for a, b in zip(pts[:-1], pts[1:]):
-        n = max(int(math.ceil(float(np.hypot(*(b - a))) / spacing)), 1)
-        out.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
-    return np.vstack(out)
-
-
 def _tighten(grid: GridMap, pts: np.ndarray, passes: int = 20, tol: float = 1e-4) -> np.ndarray:
     """Elastic-band tightening: each interior vertex slides toward the chord of its
     neighbours as far as line-of-sight allows (bisection), for up to `passes` sweeps or until
     the length improves by less than `tol` metres in a sweep."""
     pts = pts.copy()
-    last = _polyline_length(pts)
+    last = polyline_length(pts)
     for _ in range(passes):
         for k in range(1, len(pts) - 1):
             a, v, b = pts[k - 1], pts[k], pts[k + 1]
@@ -111,7 +104,7 @@ def _tighten(grid: GridMap, pts: np.ndarray, passes: int = 20, tol: float = 1e-4
                 else:
                     hi = mid
             pts[k] = v + lo * (target - v)
-        now = _polyline_length(pts)
+        now = polyline_length(pts)
         if last - now < tol:
             break
         last = now
@@ -122,17 +115,11 @@ def _refine(grid: GridMap, pts: np.ndarray, spacing: float, rounds: int = 3, tol
     """Rounds of densify (vertices every `spacing` metres) -> tighten -> string pull."""
     best = pts
     for _ in range(rounds):
-        cand = _string_pull(grid, _tighten(grid, _densify(best, spacing)))
-        if _polyline_length(best) - _polyline_length(cand) < tol:
-            return cand if _polyline_length(cand) < _polyline_length(best) else best
+        cand = _string_pull(grid, _tighten(grid, densify(best, spacing)))
+        if polyline_length(best) - polyline_length(cand) < tol:
+            return cand if polyline_length(cand) < polyline_length(best) else best
         best = cand
     return best
-
-
-def _polyline_length(pts: np.ndarray) -> float:
-    if len(pts) < 2:
-        return 0.0
-    return float(np.sum(np.hypot(*np.diff(pts, axis=0).T)))
 
 
 def shortest_path(grid: GridMap, start: tuple[float, float], goal: tuple[float, float]) -> GridPath:
@@ -167,11 +154,11 @@ def shortest_path(grid: GridMap, start: tuple[float, float], goal: tuple[float, 
     )
     # Exact end points replace the first and last cell centres (both lie in those cells).
     pts = np.vstack([s, centres[1:-1], g]) if len(centres) > 2 else np.stack([s, g])
-    raw = _polyline_length(pts)
+    raw = polyline_length(pts)
     smooth = _string_pull(grid, pts)
     smooth = _string_pull(grid, smooth[::-1])[::-1]  # a backward pass removes leftovers
     smooth = _refine(grid, smooth, 2.0 * grid.resolution)
-    return GridPath(smooth, _polyline_length(smooth), raw)
+    return GridPath(smooth, polyline_length(smooth), raw)
 
 
 def shortest_path_length(grid: GridMap, start: tuple[float, float], goal: tuple[float, float]) -> float:

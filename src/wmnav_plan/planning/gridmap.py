@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
+from wmnav_plan.grid import GridFrame
+
 FINE_SUBDIVISION = 4
 """Sub-cells per cell edge of the conservative point-validity grid (see `GridMap.safe_fine`)."""
 
@@ -44,6 +46,7 @@ class GridMap:
             raise ValueError(f"resolution must be > 0 m/cell, got {self.resolution}")
         self.blocked = blocked.astype(bool, copy=False)
         self.origin = (float(self.origin[0]), float(self.origin[1]))
+        self._frame = GridFrame(self.origin, float(self.resolution))
 
     # ----------------------------------------------------------------- geometry
     @property
@@ -58,19 +61,18 @@ class GridMap:
         x0, y0 = self.origin
         return (x0, y0, x0 + w * self.resolution, y0 + h * self.resolution)
 
+    @property
+    def frame(self) -> GridFrame:
+        """The grid's placement in the world."""
+        return self._frame
+
     def to_cell(self, x: float, y: float) -> tuple[int, int]:
         """Cell (i, j) containing world point (x, y); may lie outside the grid."""
-        return (
-            math.floor((y - self.origin[1]) / self.resolution),
-            math.floor((x - self.origin[0]) / self.resolution),
-        )
+        return self._frame.to_cell(x, y)
 
     def to_world(self, i: int, j: int) -> tuple[float, float]:
         """World (x, y) of the centre of cell (i, j), metres."""
-        return (
-            self.origin[0] + (j + 0.5) * self.resolution,
-            self.origin[1] + (i + 0.5) * self.resolution,
-        )
+        return self._frame.to_world(i, j)
 
     def in_bounds(self, i: int, j: int) -> bool:
         h, w = self.shape
@@ -84,8 +86,7 @@ class GridMap:
     def points_valid(self, xy: np.ndarray) -> np.ndarray:
         """Vectorised `is_valid` for world points (M, 2) -> bool (M,)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        j = np.floor((xy[:, 0] - self.origin[0]) / self.resolution).astype(np.int64)
-        i = np.floor((xy[:, 1] - self.origin[1]) / self.resolution).astype(np.int64)
+        i, j = self._frame.cells(xy[:, 0], xy[:, 1])
         h, w = self.shape
         inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
         out = np.zeros(len(xy), dtype=bool)

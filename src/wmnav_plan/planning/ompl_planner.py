@@ -35,6 +35,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
+from wmnav_plan.grid import densify, polyline_length
 from wmnav_plan.planning.gridmap import FINE_SUBDIVISION, GridMap
 
 log = logging.getLogger(__name__)
@@ -131,22 +132,8 @@ class PlanResult:
         return self.status in SUCCESS_STATUSES
 
 
-def _densify(vertices: np.ndarray, spacing: float) -> np.ndarray:
-    """Insert points so that consecutive points are at most `spacing` apart (vertices kept)."""
-    out = [vertices[:1]]
-    for a, b in zip(vertices[:-1], vertices[1:]):
-        n = max(int(math.ceil(float(np.hypot(*(b - a))) / spacing)), 1)
-        s = np.linspace(0.0, 1.0, n + 1)[1:, None]
-        out.append(a + s * (b - a))
-    return np.vstack(out)
-
-
 def _xy(p: np.ndarray) -> tuple[float, float]:
     return (round(float(p[0]), 4), round(float(p[1]), 4))
-
-
-def _length(pts: np.ndarray) -> float:
-    return float(np.sum(np.hypot(*np.diff(pts, axis=0).T))) if len(pts) > 1 else 0.0
 
 
 class OMPLPlanner:
@@ -220,7 +207,7 @@ class OMPLPlanner:
                             goal_used)
         if prefix:
             vertices = np.vstack([prefix[0][None], vertices])
-        path = _densify(vertices, cfg.interpolation_spacing)
+        path = densify(vertices, cfg.interpolation_spacing)
         status = "start_escaped" if escaped else ("goal_snapped" if snapped else "ok")
         details = []
         if escaped:
@@ -228,7 +215,7 @@ class OMPLPlanner:
         if snapped:
             details.append(f"goal snapped {float(np.hypot(*(g - np.asarray(goal)))):.3f} m to {goal_used}")
         return PlanResult(
-            status=status, path=path, length=_length(path), solve_ms=1e3 * (time.perf_counter() - t0),
+            status=status, path=path, length=polyline_length(path), solve_ms=1e3 * (time.perf_counter() - t0),
             goal_used=goal_used, start_used=(float(s[0]), float(s[1])), waypoints=vertices,
             goal_snapped=snapped, start_escaped=escaped, detail="; ".join(details),
         )

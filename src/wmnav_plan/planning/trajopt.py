@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from wmnav_plan.grid import densify
 from wmnav_plan.planning.gridmap import GridMap
 
 log = logging.getLogger(__name__)
@@ -73,18 +74,6 @@ def rk4_numpy(x: np.ndarray, u: np.ndarray, h: np.ndarray, substeps: int) -> np.
         k4 = f(x + d * k3)
         x = x + d / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return x
-
-
-def densify(path: np.ndarray, spacing: float) -> np.ndarray:
-    """Polyline (M, 2) with points inserted so that no gap exceeds `spacing` (vertices kept)."""
-    path = np.asarray(path, dtype=float).reshape(-1, 2)
-    if len(path) < 2:
-        return path.copy()
-    seg = np.diff(path, axis=0)
-    m = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / spacing).astype(np.int64), 1)
-    idx = np.repeat(np.arange(len(seg)), m)
-    frac = (np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m) + 1) / np.repeat(m, m)
-    return np.vstack([path[:1], path[idx] + frac[:, None] * seg[idx]])
 
 
 def time_parametrize(path: np.ndarray, yaw0: float, v0: float, v_max: float, omega_max: float,

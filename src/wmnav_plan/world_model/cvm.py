@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from wmnav_plan.grid import GridFrame, Gridded
 from wmnav_plan.interfaces import Pose2D, wrap_angle
 from wmnav_plan.perception.navigability import Navigability
 
@@ -95,8 +96,10 @@ class CVMSnapshot:
     """float32 (N, N) curiosity values."""
 
 
-class CuriosityValueMap:
+class CuriosityValueMap(Gridded):
     """The CVM (see the module doc)."""
+
+    _no_frame_yet = "update it (or give a centre) first"
 
     def __init__(self, config: CVMConfig | None = None, centre: tuple[float, float] | None = None) -> None:
         self.config = config or CVMConfig()
@@ -104,7 +107,7 @@ class CuriosityValueMap:
         if cfg.resolution <= 0 or cfg.extent < cfg.resolution or cfg.rays_per_view < 1 or cfg.ray_width <= 0:
             raise ValueError(f"invalid CVMConfig: {cfg}")
         self._n = int(math.ceil(cfg.extent / cfg.resolution))
-        self._origin: tuple[float, float] | None = None
+        self._frame: GridFrame | None = None
         self._values = np.zeros((0, 0), np.float32)
         if centre is not None:
             self._allocate(centre)
@@ -115,13 +118,6 @@ class CuriosityValueMap:
         return self.config.resolution
 
     @property
-    def origin(self) -> tuple[float, float]:
-        """World (x, y) of the lower-left corner, metres."""
-        if self._origin is None:
-            raise RuntimeError("CuriosityValueMap has no extent yet: update it (or give a centre) first")
-        return self._origin
-
-    @property
     def array(self) -> np.ndarray:
         """float32 (N, N) values (live array, do not modify)."""
         return self._values
@@ -129,11 +125,6 @@ class CuriosityValueMap:
     @property
     def shape(self) -> tuple[int, int]:
         return self._values.shape  # type: ignore[return-value]
-
-    def to_cell(self, x: float, y: float) -> tuple[int, int]:
-        """(row i, column j) of the cell containing world (x, y); may be out of bounds."""
-        x0, y0 = self.origin
-        return int(math.floor((y - y0) / self.resolution)), int(math.floor((x - x0) / self.resolution))
 
     def value_at(self, x: float, y: float) -> float:
         """Value of the cell containing world (x, y); initial_value off the map."""
@@ -144,7 +135,7 @@ class CuriosityValueMap:
 
     def _allocate(self, centre: tuple[float, float]) -> None:
         half = 0.5 * self._n * self.resolution
-        self._origin = (float(centre[0]) - half, float(centre[1]) - half)
+        self._frame = GridFrame((float(centre[0]) - half, float(centre[1]) - half), self.resolution)
         self._values = np.full((self._n, self._n), self.config.initial_value, np.float32)
 
     # -- areas ----------------------------------------------------------------------------
@@ -170,7 +161,7 @@ class CuriosityValueMap:
         ray is drawn ray_width wide from `position` out to min(length, effective_range);
         rays of length <= 0 draw nothing."""
         cfg, res = self.config, self.resolution
-        if self._origin is None:
+        if self._frame is None:
             self._allocate(position)
         x0, y0 = self.origin
         px, py = float(position[0]), float(position[1])
@@ -240,7 +231,7 @@ class CuriosityValueMap:
         """Set cells whose centres are within `radius` (default goal_reset_radius) metres of
         world (x, y) back to initial_value (a located goal)."""
         r = self.config.goal_reset_radius if radius is None else float(radius)
-        if self._origin is None or r < 0:
+        if self._frame is None or r < 0:
             return
         res, (x0, y0) = self.resolution, self.origin
         i0, i1 = max(int(math.floor((y - r - y0) / res)), 0), min(int(math.ceil((y + r - y0) / res)) + 1, self._n)
