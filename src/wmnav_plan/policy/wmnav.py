@@ -54,6 +54,10 @@ class WMNavConfig:
     the goal is within approach_stop x d_thres (the goal sits behind furniture or on a wall)."""
     fallback_move: float = 0.2
     """Forward move when ReasonVLM's reply cannot be parsed, metres (WMNav's)."""
+    frontier_weight: float = 0.0
+    """Beyond the paper (preset g): weight of the unexplored share of a direction's area in
+    the direction choice, read from the occupancy map's explored layer (0 = the paper's
+    read-back alone)."""
     history_steps: int = 5
     """Earlier steps written into the text-image memory prompt."""
     mosaic_width: int = 960
