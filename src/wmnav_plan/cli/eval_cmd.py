@@ -25,7 +25,7 @@ from typing import Any
 
 import tomli_w
 
-from wmnav_plan.experiment.eval_runner import VLM_AGENTS, EpisodeJob, EvalConfig, WorkerCrashed, make_vlm, sigint_handler
+from wmnav_plan.experiment.eval_runner import EpisodeJob, EvalConfig, WorkerCrashed, make_vlm, sigint_handler
 from wmnav_plan.experiment.eval_store import EvalStore, StoreError
 
 log = logging.getLogger(__name__)
@@ -42,6 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--agent", default="wmnav", help="wmnav (default), vlmnav, frontier, random")
     p.add_argument("--preset", default="f", help="WMNav preset a-f (paper Table 2; default f)")
+    p.add_argument("--detector", default="vlm", help="goal detector of every agent: vlm (default) or semantic")
+    p.add_argument("--hallucination", type=float, default=0.0,
+                   help="offline VLM false-detection rate per judgement, 0-1 (default 0)")
     p.add_argument("--vlm", default="offline", help="VLM backend (default offline)")
     p.add_argument("--vlm-config", default="", help="VLM backend configuration file")
     p.add_argument("--executor", default="optimising", help="optimising (default) or naive")
@@ -58,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def resolve(args: argparse.Namespace) -> EvalConfig:
     """The EvalConfig of the arguments; raises EvalError for a bad value."""
-    from wmnav_plan.policy.presets import AGENTS, WMNAV_PRESETS
+    from wmnav_plan.policy.presets import AGENTS, DETECTORS, WMNAV_PRESETS
     from wmnav_plan.policy.stack import EXECUTORS
     from wmnav_sim.house.model import GOAL_CATEGORIES
 
@@ -71,12 +74,17 @@ def resolve(args: argparse.Namespace) -> EvalConfig:
     cfg = EvalConfig(episodes=str(Path(args.episodes).resolve()), agent=args.agent, preset=args.preset,
                      vlm=args.vlm, vlm_config=str(Path(args.vlm_config).resolve()) if args.vlm_config else "",
                      executor=args.executor, sim=args.sim, width=width, height=height, max_steps=args.steps,
-                     categories=list(dict.fromkeys(args.category)), limit=args.limit)
+                     categories=list(dict.fromkeys(args.category)), limit=args.limit, detector=args.detector,
+                     hallucination=args.hallucination)
     bad = [c for c in cfg.categories if c not in GOAL_CATEGORIES]
     checks = [
         (cfg.agent in AGENTS, f"unknown agent {cfg.agent!r}; known: {', '.join(AGENTS)}"),
         (cfg.preset in WMNAV_PRESETS, f"unknown preset {cfg.preset!r}; known: {', '.join(WMNAV_PRESETS)}"),
         (not bad, f"unknown category {', '.join(map(repr, bad))}; known: {', '.join(GOAL_CATEGORIES)}"),
+        (cfg.detector in DETECTORS, f"unknown detector {cfg.detector!r}; known: {', '.join(DETECTORS)}"),
+        (0.0 <= cfg.hallucination <= 1.0, f"--hallucination must be in [0, 1], got {cfg.hallucination}"),
+        (not cfg.hallucination or (cfg.vlm == "offline" and not cfg.vlm_config),
+         "--hallucination needs the offline VLM (no --vlm-config)"),
         (cfg.executor in EXECUTORS, f"unknown executor {cfg.executor!r}; known: {', '.join(EXECUTORS)}"),
         (cfg.sim in SIM_CONFIGS, f"unknown sim preset {cfg.sim!r}; known: {', '.join(SIM_CONFIGS)}"),
         (16 <= width <= 4096 and 16 <= height <= 4096, f"bad camera size {width}x{height}"),
@@ -104,14 +112,14 @@ def config_toml(cfg: EvalConfig) -> str:
 
 def config_diff(cfg: EvalConfig, old_text: str) -> str:
     """"" when a stored config.toml describes the same eval as cfg (the limit may differ),
-    else the first differing field."""
+    else the first differing field (a field the stored file lacks has its default there)."""
     try:
         old = tomllib.loads(old_text).get("eval", {})
     except tomllib.TOMLDecodeError:
         return "its config.toml is not valid TOML"
-    new = asdict(cfg)
+    new, default = asdict(cfg), asdict(EvalConfig())
     for f in fields(EvalConfig):
-        if f.name != "limit" and old.get(f.name) != new[f.name]:
+        if f.name != "limit" and old.get(f.name, default[f.name]) != new[f.name]:
             return f"{f.name}: {old.get(f.name)!r} there, {new[f.name]!r} now"
     return ""
 
@@ -155,10 +163,12 @@ def _fail(msg: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from wmnav_plan.policy.presets import needs_vlm
+
     try:
         cfg = resolve(args)
-        if cfg.agent in VLM_AGENTS:  # a bad backend or its configuration fails here, not in a worker
-            vlm = make_vlm(cfg.vlm, cfg.vlm_config)
+        if needs_vlm(cfg.agent, cfg.detector):  # a bad backend or its configuration fails here, not in a worker
+            vlm = make_vlm(cfg.vlm, cfg.vlm_config, cfg.hallucination)
             if hasattr(vlm, "close"):
                 vlm.close()
         if args.ray and importlib.util.find_spec("ray") is None:

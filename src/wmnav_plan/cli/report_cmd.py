@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from wmnav_plan.eval.aggregate import aggregate
+from wmnav_plan.eval.aggregate import RULES, aggregate
 
 from wmnav_plan.experiment.eval_store import CONFIG, EPISODES, RESULTS, StoreError, read_rows
 
@@ -87,6 +87,12 @@ def _ci(m: dict[str, Any], digits: int = 3) -> str:
     return s
 
 
+def _oscillation(o: dict[str, Any]) -> str:
+    if o["share"]["mean"] is None:
+        return "-"
+    return f"{_ci(o['share'])} ({o['turn_backs']}/{o['moves']})"
+
+
 def table(runs: list[Run]) -> list[list[str]]:
     """Rows of the side-by-side table: [metric, value per run...]."""
     rows: list[list[str]] = [
@@ -102,6 +108,8 @@ def table(runs: list[Run]) -> list[list[str]]:
         ["VLM calls / episode"] + [_ci(r.results["vlm"]["calls_per_episode"], 1) for r in runs],
         ["VLM parse failures"] + [str(r.results["vlm"]["parse_failures"]) for r in runs],
         ["collisions / episode"] + [_ci(r.results["collisions"]["per_episode"], 2) for r in runs],
+        ["false-positive stops"] + [_ci(r.results["false_positive_stops"]) for r in runs],
+        ["oscillation (turn-backs / moves)"] + [_oscillation(r.results["oscillation"]) for r in runs],
     ]
     cats = sorted({c for r in runs for c in r.results["per_category"]})
     for c in cats:
@@ -135,6 +143,7 @@ def render_markdown(rows: list[list[str]]) -> str:
 
 NOTE = ("SR: Habitat's rule (stop called within 0.1 m of the goal region, i.e. about 1 m of a goal object); "
         "SR lenient: WMNav's (within range at the end, stopped or not); SPL uses Habitat's SR. "
+        f"Oscillation: {RULES['oscillation']}. "
         "95% intervals: Wilson (rates), Student t (means).")
 
 

@@ -125,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
     m = result.metrics
     print(f"{'success' if m['success'] else 'failure' + (' (' + m['failure_cause'] + ')')}: "
           f"{m['steps']} steps, SPL {m['spl']:.2f}, distance to goal {m['distance_to_goal']:.2f} m, "
-          f"path {m['path_length']:.1f} m, {m['collisions']} collisions, {m['vlm_calls']} VLM calls", flush=True)
+          f"path {m['path_length']:.1f} m, {m['collisions']} collisions, {m['vlm_calls']} VLM calls, "
+          f"{m['turn_backs']} of {m['moves']} moves turned back", flush=True)
     if meter is not None:
         print(f"VLM usage: {m['vlm_retries']} retries, {m['vlm_errors']} calls without a reply, "
               f"{m['vlm_cache_hits']} cache hits, ${m['vlm_cost_usd']:.4f}", flush=True)

@@ -21,6 +21,9 @@ from wmnav_plan.interfaces import Pose2D, Robot, StepResult, VelocityCommand, wr
 
 STOP_REASONS = ("reached", "no_path", "collision", "stuck", "timeout", "solver_failure", "start_blocked")
 
+PURE_TURN_R_M = 0.1
+"""A polar action with r below this is a pure turn in place (no move), metres."""
+
 
 @dataclass(frozen=True)
 class PolarAction:

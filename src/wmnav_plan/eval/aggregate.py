@@ -24,6 +24,10 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from wmnav_plan.eval.oscillation import OscillationConfig
+
+_OSC = OscillationConfig()
+
 Z95 = 1.959963984540054
 """Standard normal quantile of 0.975."""
 
@@ -35,6 +39,10 @@ RULES: dict[str, str] = {
     "distance_to_goal": "geodesic distance to the goal region at the end, metres; no success rule",
     "success_lenient": "WMNav: distance_to_goal <= 0.1 m at the end, stopped or not",
     "spl_lenient": "SPL with success_lenient",
+    "oscillation": f"turn-backs / moves: a move (r >= {_OSC.min_move_m:g} m) whose world heading differs by "
+                   f"> {_OSC.turn_back_deg:g} degrees from the previous move's and whose end point is within "
+                   f"{_OSC.revisit_radius_m:g} m of the true path before it",
+    "false_positive_stops": "episodes that called stop outside the success region / episodes",
 }
 """Which success rule each metric of `aggregate` uses."""
 
@@ -155,9 +163,28 @@ def timing(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def oscillation_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Turn-backs (eval.oscillation) over the episodes: "share" = all turn-backs / all
+    moves (pooled over every move of every episode, Wilson interval, moves treated as
+    independent), "per_episode" = the mean of the episodes' own shares (Student t, episodes
+    without a move left out), and the counts. Rows without the fields (older runs) are
+    counted under "rows_without"."""
+    have = [r for r in rows if r.get("moves") is not None]
+    moves = int(sum(int(r["moves"]) for r in have))
+    backs = int(sum(int(r.get("turn_backs") or 0) for r in have))
+    ci = wilson_interval(backs, moves)
+    return {
+        "share": {"mean": backs / moves if moves else None, "ci95": list(ci) if ci else None, "n": moves,
+                  "count": backs},
+        "per_episode": mean([r["oscillation"] for r in have if r.get("oscillation") is not None], 0.0, 1.0),
+        "moves": moves, "turn_backs": backs, "rows_without": len(rows) - len(have),
+    }
+
+
 def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Results of a set of episodes (see module docstring): core metrics with intervals,
-    per_category, failure_causes, vlm, collisions, steps, path_length and timing."""
+    per_category, failure_causes, vlm, collisions, oscillation, false_positive_stops, steps,
+    path_length and timing."""
     rows = sort_rows(rows)
     n = len(rows)
     out = _core(rows)
@@ -173,6 +200,8 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     coll = [int(r.get("collisions", 0)) for r in rows]
     out["collisions"] = {"total": int(sum(coll)), "per_episode": mean(coll, 0.0),
                          "episodes_with_collisions": rate([c > 0 for c in coll])}
+    out["oscillation"] = oscillation_summary(rows)
+    out["false_positive_stops"] = rate([r.get("failure_cause") == "false_positive_stop" for r in rows])
     out["steps"] = mean([r["steps"] for r in rows], 0.0)
     out["path_length"] = mean([r["path_length"] for r in rows], 0.0)
     out["errors"] = int(sum(1 for r in rows if r.get("error")))

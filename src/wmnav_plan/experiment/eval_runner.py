@@ -55,6 +55,11 @@ class EvalConfig:
     """Only episodes of these goal categories ([] = all)."""
     limit: int = 0
     """At most this many episodes, in file order after the category filter (0 = all)."""
+    detector: str = "vlm"
+    """The goal detector every agent uses (policy.presets.DETECTORS): "vlm" or "semantic"."""
+    hallucination: float = 0.0
+    """Offline VLM only: its false-detection rate (OfflineVLMConfig.false_detection_prob),
+    per judgement of a view without the goal; 0 = the clean VLM."""
 
 
 class WorkerCrashed(RuntimeError):
@@ -73,15 +78,22 @@ class EpisodeJob:
     """A wmnav_sim.episodes.Episode."""
     house: Any
     """The wmnav_sim House its scene_id resolves to."""
+    tag: str = ""
+    """The caller's label of the job, copied into its row as "job" when not empty (a run
+    mixing configurations tells its rows apart by it)."""
 
 
-VLM_AGENTS = ("wmnav", "vlmnav")
-"""Agents that need a VLM."""
-
-
-def make_vlm(name: str, config_path: str = ""):
+def make_vlm(name: str, config_path: str = "", hallucination: float = 0.0, seed: int = 0):
     """A fresh VLM backend: the factory of vlm.backends when it is installed, else the
-    offline VLM (the only backend without it). Raises ValueError for an unknown name."""
+    offline VLM (the only backend without it). `hallucination` > 0 (offline VLM only) is its
+    false-detection rate, its noise seeded with `seed`. Raises ValueError for an unknown
+    name, or for hallucination with another backend."""
+    if hallucination:
+        if name != "offline" or config_path:
+            raise ValueError("a hallucination rate needs the offline VLM without --vlm-config")
+        from wmnav_plan.vlm.offline import OfflineVLM, OfflineVLMConfig
+
+        return OfflineVLM(OfflineVLMConfig(false_detection_prob=hallucination, seed=seed))
     try:
         from wmnav_plan.vlm.backends.factory import build_vlm
     except ModuleNotFoundError as e:
@@ -127,7 +139,7 @@ def close_envs() -> None:
 def run_job(job: EpisodeJob) -> dict[str, Any]:
     """Run one episode and return its episodes.jsonl row. An episode that cannot start
     (e.g. its start puts the robot in collision) is a failed row with "error" set."""
-    from wmnav_plan.policy.presets import build_agent
+    from wmnav_plan.policy.presets import build_agent, needs_vlm
     from wmnav_plan.policy.stack import StackConfig
 
     from .sim_episode import EpisodeSpec, run_sim_episode
@@ -135,8 +147,11 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
     cfg, ep = job.config, job.episode
     seed = episode_seed(ep.episode_id)
     t0 = time.perf_counter()
-    vlm = make_vlm(cfg.vlm, cfg.vlm_config) if cfg.agent in VLM_AGENTS else None
-    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=seed)
+    vlm = make_vlm(cfg.vlm, cfg.vlm_config, cfg.hallucination, seed) if needs_vlm(cfg.agent, cfg.detector) else None
+    if detector_supported():
+        agent = build_agent(cfg.agent, vlm, cfg.preset, seed=seed, detector=cfg.detector)
+    else:
+        agent = build_agent(cfg.agent, vlm, cfg.preset, seed=seed)
     spec = EpisodeSpec(job.house, tuple(ep.start), ep.object_category, ep.episode_id, ep.scene_id,
                        ep.geodesic_distance)
     try:
@@ -155,13 +170,25 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
             timing.setdefault(stage, []).append(float(s))
     row = {k: m[k] for k in ROW_KEYS}
     row.update(seed=seed, wall_s=time.perf_counter() - t0, step_timing=timing)
+    if job.tag:
+        row["job"] = job.tag
     return row
+
+
+def detector_supported() -> bool:
+    """Whether policy.presets.build_agent takes the shared `detector` setting (without it,
+    the baselines keep their own semantic detector whatever EvalConfig.detector says)."""
+    import inspect
+
+    from wmnav_plan.policy.presets import build_agent
+
+    return "detector" in inspect.signature(build_agent).parameters
 
 
 ROW_KEYS = ("episode_id", "scene_id", "object_category", "success", "spl", "soft_spl", "distance_to_goal",
             "steps", "path_length", "collisions", "failure_cause", "vlm_calls", "parse_failures",
             "success_lenient", "spl_lenient", "geodesic_distance", "stopped", "tokens_in", "tokens_out",
-            "ekf_pos_rmse_m", "sim_time_s", "error")
+            "ekf_pos_rmse_m", "sim_time_s", "error", "moves", "turn_backs", "oscillation")
 """Metrics of sim_episode copied into each row (plus seed, wall_s and step_timing)."""
 
 
@@ -171,8 +198,8 @@ def _error_row(ep, seed: int, error: str, wall_s: float) -> dict[str, Any]:
             "path_length": 0.0, "collisions": 0, "failure_cause": "setup_error", "vlm_calls": 0,
             "parse_failures": 0, "success_lenient": False, "spl_lenient": 0.0,
             "geodesic_distance": ep.geodesic_distance, "stopped": False, "tokens_in": 0, "tokens_out": 0,
-            "ekf_pos_rmse_m": None, "sim_time_s": 0.0, "error": error, "seed": seed, "wall_s": wall_s,
-            "step_timing": {}}
+            "ekf_pos_rmse_m": None, "sim_time_s": 0.0, "error": error, "moves": 0, "turn_backs": 0,
+            "oscillation": None, "seed": seed, "wall_s": wall_s, "step_timing": {}}
 
 
 # -- Ctrl-C: never between receiving a finished episode and storing it ------------------------

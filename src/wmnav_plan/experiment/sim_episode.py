@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from wmnav_plan.eval.oscillation import oscillation
 from wmnav_plan.interfaces import Agent, Pose2D
 from wmnav_plan.policy.records import StepRecord
 from wmnav_plan.policy.runner import EpisodeTrace, run_episode
@@ -84,7 +85,14 @@ def run_sim_episode(spec: EpisodeSpec, agent: Agent, env, stack_config: StackCon
         on_stack(stack)
     e0 = stack.pose
     est_path.insert(0, (e0.x, e0.y, e0.yaw))
-    trace = run_episode(agent, stack, spec.goal_category, max_steps, truth=env.ground_truth_pose, on_step=on_step)
+    step_start = [0]  # index in true_path of the pose at the start of each step (and after the last)
+
+    def on_record(rec: StepRecord) -> None:
+        step_start.append(len(true_path) - 1)
+        if on_step is not None:
+            on_step(rec)
+
+    trace = run_episode(agent, stack, spec.goal_category, max_steps, truth=env.ground_truth_pose, on_step=on_record)
 
     index = GoalIndex(spec.house, spec.goal_category)
     d0 = spec.geodesic_distance
@@ -97,6 +105,7 @@ def run_sim_episode(spec: EpisodeSpec, agent: Agent, env, stack_config: StackCon
     ep = np.array(est_path)
     n = min(len(ep), len(tp))
     err = np.hypot(*(ep[:n, :2] - tp[:n, :2]).T) if n else np.zeros(0)
+    osc = oscillation(trace.records, tp, step_start)
     metrics = {
         "episode_id": spec.episode_id, "scene_id": spec.scene_id, "object_category": spec.goal_category,
         "success": bool(m.success), "spl": float(m.spl), "soft_spl": float(m.soft_spl),
@@ -108,5 +117,6 @@ def run_sim_episode(spec: EpisodeSpec, agent: Agent, env, stack_config: StackCon
         "tokens_in": trace.tokens[0], "tokens_out": trace.tokens[1],
         "ekf_pos_rmse_m": float(np.sqrt(np.mean(err**2))) if len(err) else math.nan,
         "sim_time_s": float(env.time), "wall_s": trace.wall_s, "error": trace.error,
+        "moves": osc["moves"], "turn_backs": osc["turn_backs"], "oscillation": osc["oscillation"],
     }
     return SimEpisodeResult(spec, trace, stack, metrics, tp, ep, env.contact_count)

@@ -12,7 +12,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from wmnav_plan.control.drive import Driver, ExecutionReport, PolarAction
+from wmnav_plan.control.drive import PURE_TURN_R_M, Driver, ExecutionReport, PolarAction
 from wmnav_plan.control.executor import ExecutorConfig, OptimisingExecutor
 from wmnav_plan.control.naive import NaiveConfig, NaiveExecutor
 from wmnav_plan.estimation.ekf import EKFConfig, PoseEKF
@@ -87,8 +87,8 @@ class NavStack:
         return pano
 
     def execute(self, action: PolarAction) -> ExecutionReport:
-        """Execute a polar action; a pure turn (r < 0.1 m) rotates in place."""
-        if action.r < 0.1:
+        """Execute a polar action; a pure turn (r < PURE_TURN_R_M) rotates in place."""
+        if action.r < PURE_TURN_R_M:
             rep = ExecutionReport("turn", action, (self.pose.x, self.pose.y))
             rep.reached = self.driver.rotate_by(rep, action.theta)
             rep.reason = "reached" if rep.reached else ("collision" if rep.collisions else "timeout")
