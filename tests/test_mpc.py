@@ -31,7 +31,7 @@ def trajectory():
 
 
 @pytest.fixture(scope="module")
-def fatrop_mpc() -> MPCController:
+def default_mpc() -> MPCController:
     return MPCController(MPCConfig())
 
 
@@ -68,15 +68,14 @@ def closed_loop(mpc: MPCController, ref, start: np.ndarray, max_steps: int, t0: 
     return np.array(errs), np.array(cmds), np.array(ms), st
 
 
-def test_tracks_trajectory_with_initial_offset_and_stops(fatrop_mpc, trajectory) -> None:
-    mpc = fatrop_mpc
+def test_tracks_trajectory_with_initial_offset_and_stops(default_mpc, trajectory) -> None:
+    mpc = default_mpc
     start = np.array([1.05, 0.96, 0.3 + 0.1])
     errs, cmds, ms, final = closed_loop(mpc, trajectory, start, int(trajectory.duration / DT) + 60)
     assert mpc.done and mpc.reached
     rmse = float(np.sqrt(np.mean(errs**2)))
-    log.info("MPC fatrop N=%d, %d ticks: solve ms median %.3f p99 %.3f; whole step() ms median %.3f p99 %.3f; "
-             "RMSE %.4f m", mpc.config.horizon, len(ms), np.median(ms[:, 0]), np.percentile(ms[:, 0], 99),
-             np.median(ms[:, 1]), np.percentile(ms[:, 1], 99), rmse)
+    log.info("MPC %s N=%d, %d ticks: RMSE %.4f m (timings: bench/mpc.py)", mpc.config.solver, mpc.config.horizon,
+             len(ms), rmse)
     assert rmse < 0.05, rmse
     assert errs[len(errs) // 4 :].max() < 0.05  # the initial offset is gone after a while
     end = trajectory.states[-1]
@@ -89,7 +88,6 @@ def test_tracks_trajectory_with_initial_offset_and_stops(fatrop_mpc, trajectory)
     assert mpc.fallbacks == 0 and mpc.failures == 0
     assert mpc.last_solver == "none" and mpc.last_status == "done"
     assert mpc.step((final[0], final[1], final[2]), 0.0, 0.0, 1e3) == VelocityCommand(0.0, 0.0)
-    assert float(np.median(ms[:, 0])) < 10.0  # generous: the target (<= 1.5 ms) is benchmarked, not asserted
 
 
 def test_no_reference_commands_stop() -> None:
@@ -107,34 +105,36 @@ def straight_west(t_end: float = 6.0) -> TimedReference:
     return TimedReference(t, states)
 
 
-@pytest.mark.parametrize("solver", ["fatrop", "ipopt"])
+@pytest.mark.parametrize("solver", ["sqp", "fatrop", "ipopt"])
 def test_heading_wrap_does_not_spin(solver: str) -> None:
     mpc = MPCController(MPCConfig(solver=solver))
     errs, cmds, ms, final = closed_loop(mpc, straight_west(), np.array([0.0, 0.03, -math.pi + 0.05]), 120, t0=5.0)
     assert mpc.done
-    log.info("MPC %s N=%d: solve ms median %.3f p99 %.3f", solver, mpc.config.horizon, np.median(ms[:, 0]),
-             np.percentile(ms[:, 0], 99))
     assert np.abs(cmds[:, 1]).max() < 0.6  # no full turn the wrong way round
     assert float(np.sqrt(np.mean(errs**2))) < 0.05
     assert mpc.fallbacks == 0
 
 
-def test_fallback_to_ipopt_when_fatrop_fails(trajectory) -> None:
-    """fatrop limited to one iteration cannot converge: IPOPT takes over every tick."""
-    mpc = MPCController(MPCConfig(max_iter=1))
-    errs, _, _, _ = closed_loop(mpc, trajectory, np.array([1.0, 1.0, 0.3]), 30)
-    assert mpc.fallbacks == 30 and mpc.failures == 0
+@pytest.mark.parametrize("solver", ["sqp", "fatrop"])
+def test_fallback_to_ipopt_when_the_primary_fails(trajectory, solver) -> None:
+    """The primary solver limited to one iteration does not converge: fatrop never, SQP not
+    from a cold start 4 cm off the reference (a warm SQP tick often needs one iteration only);
+    IPOPT takes over on each such tick."""
+    mpc = MPCController(MPCConfig(solver=solver, max_iter=1))
+    errs, _, _, _ = closed_loop(mpc, trajectory, np.array([1.0, 1.04, 0.3]), 30)
+    assert mpc.fallbacks == 30 if solver == "fatrop" else 1 <= mpc.fallbacks < 30
+    assert mpc.failures == 0
     assert mpc.last_solver == "ipopt" and mpc.last_status == "fallback"
     assert errs.max() < 0.05
 
 
-def test_fallback_on_corrupt_warm_start(fatrop_mpc, trajectory, monkeypatch) -> None:
-    """A NaN warm start makes fatrop fail on one tick; IPOPT restarts from the reference."""
-    mpc = fatrop_mpc
+def test_fallback_on_corrupt_warm_start(default_mpc, trajectory, monkeypatch) -> None:
+    """A NaN warm start is never handed to the primary solver; IPOPT restarts from the reference."""
+    mpc = default_mpc
     mpc.set_reference(trajectory, t0=0.0)
     mpc.fallbacks = mpc.failures = 0
     mpc.step((1.0, 1.0, 0.3), 0.0, 0.0, 0.0)
-    assert mpc.last_solver == "fatrop"
+    assert mpc.last_solver == "sqp"
     original = MPCController._warm_start
 
     def corrupt(self, x0, ref):
@@ -147,11 +147,11 @@ def test_fallback_on_corrupt_warm_start(fatrop_mpc, trajectory, monkeypatch) -> 
     assert math.isfinite(cmd.v) and math.isfinite(cmd.omega)
     monkeypatch.setattr(MPCController, "_warm_start", original)
     mpc.step((1.0, 1.0, 0.3), cmd.v, cmd.omega, 0.2)
-    assert mpc.last_solver == "fatrop" and mpc.fallbacks == 1
+    assert mpc.last_solver == "sqp" and mpc.fallbacks == 1
     # a non-finite previous solution is not reused as a warm start
     mpc._prev = np.full_like(mpc._prev, np.nan)
     mpc.step((1.0, 1.0, 0.3), cmd.v, cmd.omega, 0.3)
-    assert mpc.last_solver == "fatrop" and mpc.fallbacks == 1
+    assert mpc.last_solver == "sqp" and mpc.fallbacks == 1
 
 
 def test_both_solvers_failing_is_counted_and_safe(trajectory, monkeypatch) -> None:
@@ -189,3 +189,71 @@ def test_config_validation() -> None:
         MPCConfig(solver="acados")
     with pytest.raises(ValueError, match="velocity_state"):
         MPCConfig(velocity_state="guess")
+    with pytest.raises(ValueError, match="backend"):
+        MPCConfig(backend="fortran")
+    with pytest.raises(ValueError, match="sqp"):
+        MPCConfig(backend="c", solver="fatrop")
+    with pytest.raises(ValueError, match="reference_step"):
+        MPCConfig(reference_step=-0.1)
+
+
+@pytest.mark.parametrize("corrupt", ["bounds", "dynamics", "nan"])
+def test_successful_solve_breaking_dynamics_or_bounds_is_rejected(trajectory, monkeypatch, corrupt) -> None:
+    """A primary solve that reports success on a solution that breaks a speed bound, the
+    dynamics or finiteness is rejected (counted) and IPOPT's solution is used instead."""
+    mpc = MPCController(MPCConfig(horizon=10))
+    mpc.set_reference(trajectory, t0=0.0)
+    first = mpc.step((1.0, 1.0, 0.3), 0.0, 0.0, 0.0)
+    assert mpc.last_status == "ok" and mpc.rejections == 0
+    solve = type(mpc._primary).__call__
+
+    def lying(self):
+        ok = solve(self)
+        if self is not mpc._primary:  # IPOPT (the same class) answers honestly
+            return ok
+        if corrupt == "bounds":
+            self.x[7 * 3 + 3] = mpc.config.v_max + 0.2  # stage 3's speed over the limit
+        elif corrupt == "dynamics":
+            self.g[7] = 0.01  # a 1 cm dynamics residual
+        else:
+            self.x[20] = np.nan
+        return ok
+
+    monkeypatch.setattr(type(mpc._primary), "__call__", lying)
+    cmd = mpc.step((1.0, 1.0, 0.3), first.v, first.omega, 0.1)
+    assert mpc.rejections == 1 and mpc.fallbacks == 1 and mpc.failures == 0
+    assert mpc.last_solver == "ipopt" and mpc.last_status == "fallback"
+    assert 0.0 <= cmd.v <= mpc.config.v_max and abs(cmd.v - first.v) <= ACCEL * DT + 1e-6
+    assert np.all(mpc.predicted[:, 3] <= mpc.config.v_max + 1e-6)
+
+
+def test_velocity_state_command_starts_from_the_last_command() -> None:
+    """With velocity_state="command" the MPC starts each tick from its own last command,
+    so a speed measurement stuck at 0 does not hold the commands at the first rate step;
+    with "measured" it does."""
+    ref = straight_west(6.0)
+    out = {}
+    for mode in ("measured", "command"):
+        mpc = MPCController(MPCConfig(horizon=10, velocity_state=mode))
+        mpc.set_reference(ref, t0=0.0)
+        cmds = []
+        for k in range(15):
+            t = k * DT
+            r = ref.sample(np.array([t]))[0]
+            cmds.append(mpc.step((r[0], r[1], r[2]), 0.0, 0.0, t).v)  # on the reference, measuring v = 0
+            assert mpc.last_status == "ok"
+        out[mode] = np.array(cmds)
+    assert np.all(out["measured"] <= ACCEL * DT + 1e-6)  # one acceleration step from v = 0, every tick
+    steps = np.diff(np.concatenate([[0.0], out["command"]]))
+    assert np.all(np.abs(steps) <= ACCEL * DT + 1e-6)  # rate limits relative to the last command
+    assert out["command"].max() > 0.25  # speeds up towards the reference's 0.3 m/s
+
+
+def test_reference_table_matches_sampling_the_reference(trajectory) -> None:
+    """The tabulated reference (reference_step) and sampling the reference at every tick
+    give the same closed loop to well under a millimetre."""
+    start = np.array([1.05, 0.96, 0.4])
+    runs = [closed_loop(MPCController(MPCConfig(reference_step=h)), trajectory, start, 80) for h in (0.01, 0.0)]
+    assert len(runs[0][0]) == len(runs[1][0])
+    assert np.abs(runs[0][1][:, :2] - runs[1][1][:, :2]).max() < 1e-3
+    assert np.abs(runs[0][0] - runs[1][0]).max() < 1e-4

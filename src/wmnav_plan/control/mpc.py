@@ -9,11 +9,22 @@ bounds on the states.
 
 The NLP is built once: variables ordered stage by stage (x0, u0, x1, u1, ..., xN), each
 stage's constraints the dynamics x[k+1] - F(x[k], u[k]), the start state fixed through its
-bounds. fatrop (structure detected, equality flags given) is the fast path; IPOPT on the same
-NLP is the fallback when fatrop fails (counted in `fallbacks`). Both are called through
-`Function.buffer()` (inputs and outputs bound once to numpy arrays), which avoids ~140 us of
-Python call overhead per solve. Solutions are checked (finite, dynamics residual, bounds)
-before use; a solver's "success" alone is not trusted.
+bounds. The primary solver (`MPCConfig.solver`) is by default CasADi's sqpmethod with the
+qrqp active-set QP solver and a Gauss-Newton Hessian (the cost is a sum of squares, so the
+Hessian of the cost is constant and positive definite on the free variables, and each warm
+tick converges in 1-3 SQP iterations); fatrop and IPOPT are the alternatives. IPOPT on the
+same NLP is the fallback whenever the primary solution is rejected (counted in `fallbacks`).
+Interpreted solvers are called through `Function.buffer()` (inputs and outputs bound once to
+numpy arrays), which avoids ~140 us of Python call overhead per solve.
+
+With `backend="c"` the whole sqpmethod+qrqp solver is generated as plain C
+(`wmnav_plan.control.mpc_codegen`), compiled once into a cache directory and called through
+ctypes, which releases the GIL during the solve: a fast control loop in one thread keeps
+running while another thread does Python work. When no compiler is there or compilation
+fails, the interpreted solver is used instead (`backend_fallbacks`, logged once).
+
+Solutions are checked (finite, dynamics residual, bounds) before use; a solver's "success"
+alone is not trusted, and generated solvers report none at all.
 """
 
 from __future__ import annotations
@@ -21,15 +32,20 @@ from __future__ import annotations
 import logging
 import math
 import time
+from pathlib import Path
 from dataclasses import dataclass
 from typing import Protocol
 
 import casadi as ca
 import numpy as np
 
+from wmnav_plan.control import mpc_codegen
 from wmnav_plan.interfaces import VelocityCommand, wrap_angle
 
 log = logging.getLogger(__name__)
+
+NZ = 7
+"""Variables per stage in the NLP's vector: the state (5) then the control (2)."""
 
 
 class Reference(Protocol):
@@ -59,7 +75,11 @@ class TimedReference:
         return np.stack([np.interp(t, self.times, self.states[:, i]) for i in range(5)], axis=1)
 
 
-@dataclass
+SOLVERS = ("sqp", "fatrop", "ipopt")
+BACKENDS = ("python", "c")
+
+
+@dataclass(frozen=True)
 class MPCConfig:
     """Settings of `MPCController` (limits default to `RobotSpec`'s)."""
 
@@ -96,30 +116,61 @@ class MPCConfig:
     settle_time: float = 5.0
     """Seconds after the reference's end to get within goal_tolerance; then the controller
     stops anyway (`done` with `reached` False)."""
-    solver: str = "fatrop"
-    """Primary solver, "fatrop" or "ipopt" (IPOPT is always the fallback)."""
-    max_iter: int = 50
-    """Iteration limit of the primary solver."""
+    solver: str = "sqp"
+    """Primary solver: "sqp" (CasADi sqpmethod + qrqp, Gauss-Newton Hessian; the fast path
+    and the only one `backend="c"` generates), "fatrop" or "ipopt". IPOPT is always the
+    fallback."""
+    backend: str = "python"
+    """How the primary solver runs: "python" (CasADi's interpreted solver through
+    Function.buffer) or "c" (the whole sqp solver generated as C, compiled into `cache_dir`
+    on first use and called through ctypes without the GIL; needs solver "sqp"). Without a
+    working C compiler "c" falls back to "python" (counted in `backend_fallbacks`)."""
+    cache_dir: str | None = None
+    """Directory of compiled C solvers (one subdirectory per hash of the generated code and
+    the build settings); None: ~/.cache/wmnav-plan/mpc."""
+    compiler: str = "cc"
+    """C compiler command for `backend="c"` (gcc- or clang-compatible flags)."""
+    max_iter: int = 20
+    """Iteration limit of the primary solver (SQP iterations for "sqp")."""
     tol: float = 1e-6
-    """Convergence tolerance of both solvers (fatrop: ~7 iterations per warm tick at 1e-6)."""
+    """Convergence tolerance of the primary solver and the fallback (sqp: the primal
+    infeasibility, m or rad; fatrop/IPOPT: their overall tolerance)."""
+    dual_tol: float = 1e-4
+    """sqp only: tolerance on the gradient of the Lagrangian (cost units per unit of each
+    variable; the cost is ~20 per m^2). 1e-4 stops most warm ticks after one SQP iteration
+    with the same closed-loop tracking as 1e-6 (identical RMSE in bench/mpc.py)."""
     mu_init: float = 1e-3
-    """Initial barrier parameter of both interior-point solvers (small: the warm start is
+    """Initial barrier parameter of the interior-point solvers (small: the warm start is
     usually close)."""
     fallback_max_iter: int = 100
     """Iteration limit of the IPOPT fallback."""
     check_tol: float = 1e-5
     """Largest accepted dynamics residual / bound violation of a solution (SI units)."""
+    reference_step: float = 0.01
+    """`set_reference` samples the reference once at this spacing (seconds) over its
+    duration plus a horizon, and each tick interpolates that table linearly (~10 us instead
+    of sampling the reference itself: a trajopt `Trajectory.sample` call costs ~0.1-0.2 ms;
+    the interpolation error is ~v^2 kappa h^2 / 8, micrometres). 0: sample the reference
+    at every tick."""
     velocity_state: str = "measured"
     """Where the current (v, omega) comes from: "measured" (the step arguments, clipped to
     the limits) or "command" (the last command sent, which is what a rate limiter uses)."""
 
     def __post_init__(self) -> None:
-        if self.solver not in ("fatrop", "ipopt"):
-            raise ValueError(f"solver must be 'fatrop' or 'ipopt', got {self.solver!r}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.backend == "c" and self.solver != "sqp":
+            raise ValueError(f"backend 'c' generates the 'sqp' solver only, got solver {self.solver!r}")
         if self.velocity_state not in ("measured", "command"):
             raise ValueError(f"velocity_state must be 'measured' or 'command', got {self.velocity_state!r}")
         if self.horizon < 1 or not self.dt > 0.0:
             raise ValueError(f"need horizon >= 1 and dt > 0, got {self.horizon}, {self.dt}")
+        if not self.reference_step >= 0.0:
+            raise ValueError(f"reference_step must be >= 0, got {self.reference_step}")
+        if self.max_iter < 1:
+            raise ValueError(f"max_iter must be >= 1, got {self.max_iter}")
 
 
 def _dynamics(dt: float) -> ca.Function:
@@ -140,6 +191,45 @@ def _dynamics(dt: float) -> ca.Function:
     return ca.Function("F", [x, u], [ca.vertcat(p + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), v1, w1)])
 
 
+def build_nlp(cfg: MPCConfig) -> dict:
+    """The tracking NLP {"x", "f", "g", "p"} (SX) for `cfg`: p holds the reference states of
+    stages 0..N, flattened stage by stage."""
+    n = cfg.horizon
+    F = _dynamics(cfg.dt)
+    X = [ca.SX.sym(f"x{k}", 5) for k in range(n + 1)]
+    U = [ca.SX.sym(f"u{k}", 2) for k in range(n)]
+    P = ca.SX.sym("ref", 5 * (n + 1))
+    wx = np.array([cfg.w_pos, cfg.w_pos, cfg.w_yaw, cfg.w_v, cfg.w_omega])
+    wu = np.array([cfg.w_a, cfg.w_alpha])
+    w, g, cost = [], [], 0
+    for k in range(n):
+        w += [X[k], U[k]]
+        g.append(X[k + 1] - F(X[k], U[k]))
+        scale = cfg.terminal_factor if k + 1 == n else 1.0
+        cost += scale * ca.sum1(wx * (X[k + 1] - P[5 * (k + 1) : 5 * (k + 2)]) ** 2) + ca.sum1(wu * U[k] ** 2)
+    w.append(X[n])
+    return {"x": ca.vertcat(*w), "f": cost, "g": ca.vertcat(*g), "p": P}
+
+
+def sqp_solver(cfg: MPCConfig, name: str = mpc_codegen.GENERATED) -> ca.Function:
+    """sqpmethod + qrqp on `build_nlp(cfg)` with the Gauss-Newton Hessian (the cost's own,
+    constant). The same Function is called interpreted and generated as C."""
+    nlp = build_nlp(cfg)
+    x, p = nlp["x"], nlp["p"]
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].numel())
+    hess = ca.triu(ca.hessian(nlp["f"], x)[0])
+    hess_lag = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [lam_f * hess],
+                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    quiet = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}
+    opts = {
+        "qpsol": "qrqp", "qpsol_options": quiet, "hess_lag": hess_lag,
+        "max_iter": cfg.max_iter, "tol_pr": cfg.tol, "tol_du": cfg.dual_tol,
+        "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
+        "error_on_fail": False,
+    }
+    return ca.nlpsol(name, "sqpmethod", nlp, opts)
+
+
 class _BufferedSolver:
     """An nlpsol called through Function.buffer() with inputs/outputs bound to arrays."""
 
@@ -152,6 +242,8 @@ class _BufferedSolver:
         self.lam_g = np.zeros(ng)
         self.lam_p = np.zeros(npar)
         self._inputs = arrays_in
+        self.iterations = 0
+        """Iterations of the last solve."""
         self.reset()
 
     def reset(self) -> None:
@@ -166,53 +258,57 @@ class _BufferedSolver:
     def __call__(self) -> bool:
         """Solve; True when the solver reports success."""
         self._trigger()
-        return bool(self._buf.stats().get("success", False))
+        stats = self._buf.stats()
+        self.iterations = int(stats.get("iter_count", -1))
+        return bool(stats.get("success", False))
 
 
 class MPCController:
-    """Tracks a `Reference`; call `step` once per control period."""
+    """Tracks a `Reference`; call `step` once per control period.
+
+    Threads: `step` is the one call a control loop makes. With `backend="c"` its solve (the
+    bulk of a tick) runs in C without the GIL, so other Python threads run meanwhile; the
+    rest of `step` (~0.1 ms of numpy) holds it. One controller must not be stepped from two
+    threads at once.
+    """
 
     def __init__(self, config: MPCConfig | None = None) -> None:
         self.config = cfg = config or MPCConfig()
-        n, nz = cfg.horizon, 7
+        n = cfg.horizon
         self._n = n
-        F = _dynamics(cfg.dt)
-        X = [ca.SX.sym(f"x{k}", 5) for k in range(n + 1)]
-        U = [ca.SX.sym(f"u{k}", 2) for k in range(n)]
-        P = ca.SX.sym("ref", 5 * (n + 1))
-        wx = np.array([cfg.w_pos, cfg.w_pos, cfg.w_yaw, cfg.w_v, cfg.w_omega])
-        wu = np.array([cfg.w_a, cfg.w_alpha])
-        w, g, cost = [], [], 0
-        for k in range(n):
-            w += [X[k], U[k]]
-            g.append(X[k + 1] - F(X[k], U[k]))
-            scale = cfg.terminal_factor if k + 1 == n else 1.0
-            cost += scale * ca.sum1(wx * (X[k + 1] - P[5 * (k + 1) : 5 * (k + 2)]) ** 2) + ca.sum1(wu * U[k] ** 2)
-        w.append(X[n])
-        nlp = {"x": ca.vertcat(*w), "f": cost, "g": ca.vertcat(*g), "p": P}
-        nx, ng, npar = nz * n + 5, 5 * n, 5 * (n + 1)
+        nx, ng, npar = NZ * n + 5, 5 * n, 5 * (n + 1)
 
-        # shared input arrays (both solvers read the same memory)
+        # shared input arrays (every solver reads the same memory)
         self._w0 = np.zeros(nx)
         self._p = np.zeros(npar)
-        self._lbx = np.full(nx, -np.inf)
-        self._ubx = np.full(nx, np.inf)
-        for k in range(1, n + 1):
-            self._lbx[nz * k + 3], self._ubx[nz * k + 3] = -cfg.v_rev, cfg.v_max
-            self._lbx[nz * k + 4], self._ubx[nz * k + 4] = -cfg.omega_max, cfg.omega_max
-        for k in range(n):
-            self._lbx[nz * k + 5], self._ubx[nz * k + 5] = -cfg.accel_max, cfg.accel_max
-            self._lbx[nz * k + 6], self._ubx[nz * k + 6] = -cfg.alpha_max, cfg.alpha_max
+        self._lbx, self._ubx = variable_bounds(cfg)
         self._lbg = np.zeros(ng)
         self._ubg = np.zeros(ng)
         self._lam_x0 = np.zeros(nx)
         self._lam_g0 = np.zeros(ng)
         inputs = [self._w0, self._p, self._lbx, self._ubx, self._lbg, self._ubg, self._lam_x0, self._lam_g0]
 
+        nlp = build_nlp(cfg)
         ipopt_common = {"print_level": 0, "sb": "yes", "tol": cfg.tol, "mu_init": cfg.mu_init}
         ipopt_opts = {"print_time": False, "ipopt": {**ipopt_common, "max_iter": cfg.fallback_max_iter}}
         self._ipopt = _BufferedSolver(ca.nlpsol("mpc_ipopt", "ipopt", nlp, ipopt_opts), inputs, nx, ng, npar)
-        if cfg.solver == "fatrop":
+        self.backend = "python"
+        """The backend in use: cfg.backend, or "python" after a C build failure."""
+        self.backend_fallbacks = 0
+        """1 when `backend="c"` was asked for but the C solver could not be built or loaded."""
+        self._primary: _BufferedSolver | object
+        if cfg.solver == "sqp":
+            self._primary = None
+            sqp = sqp_solver(cfg)
+            if cfg.backend == "c":
+                self._primary = mpc_codegen.load_c_solver(sqp, cfg.compiler, cfg.cache_dir, inputs, nx, ng, npar)
+                if self._primary is None:
+                    self.backend_fallbacks = 1
+                else:
+                    self.backend = "c"
+            if self._primary is None:
+                self._primary = _BufferedSolver(sqp, inputs, nx, ng, npar)
+        elif cfg.solver == "fatrop":
             fatrop_opts = {
                 "structure_detection": "auto", "equality": [True] * ng, "expand": True, "print_time": False,
                 "fatrop": {"print_level": 0, "max_iter": cfg.max_iter, "tol": cfg.tol, "mu_init": cfg.mu_init},
@@ -226,18 +322,26 @@ class MPCController:
         self._t0: float | None = None
         self._have_guess = False
         self._prev = np.zeros(nx)
+        self._prev_lam_x = np.zeros(nx)
+        self._prev_lam_g = np.zeros(ng)
         self._last_cmd = VelocityCommand(0.0, 0.0)
         self._done = False
+        self._arange = cfg.dt * np.arange(n + 1)
         self.reached = False
         """Whether the last reference's end was reached within goal_tolerance."""
         self.fallbacks = 0
-        """Ticks on which the primary solver failed and IPOPT took over."""
+        """Ticks on which the primary solution was rejected and IPOPT took over."""
+        self.rejections = 0
+        """Primary solutions rejected although the solver reported success (non-finite, a
+        dynamics residual or a bound violation above check_tol); each also counts as a fallback."""
         self.failures = 0
         """Ticks on which both solvers failed (the previous plan, shifted, was used)."""
         self.last_solve_ms = 0.0
         """Wall time of the last `step`'s optimisation (all solver calls), milliseconds."""
+        self.last_iterations = 0
+        """Iterations of the last accepted solve (-1 when unknown: the generated C solver)."""
         self.last_solver = ""
-        """"fatrop", "ipopt" or "none" (no solve: done, or both failed)."""
+        """cfg.solver, "ipopt" (the fallback) or "none" (no solve: done, or both failed)."""
         self.last_status = "idle"
         """"ok", "fallback", "failed", "done" or "idle" (no reference)."""
         self.predicted = np.zeros((n + 1, 5))
@@ -254,6 +358,12 @@ class MPCController:
         """Track `ref`; its time 0 is robot-clock `t0` (None: the time of the next `step`)."""
         self._ref = ref
         self._end = ref.sample(np.array([ref.duration]))[0]
+        h = self.config.reference_step
+        if h > 0.0:
+            count = int(math.ceil((ref.duration + (self._n + 2) * self.config.dt) / h)) + 2
+            self._table = ref.sample(h * np.arange(count))
+            if not np.all(np.isfinite(self._table)):
+                raise ValueError("the reference has non-finite states")
         self._t0 = t0
         self._done = False
         self.reached = False
@@ -290,10 +400,8 @@ class MPCController:
             v0, w0 = self._last_cmd.v, self._last_cmd.omega
         x0 = np.array([x, y, yaw, min(max(v0, -cfg.v_rev), cfg.v_max), min(max(w0, -cfg.omega_max), cfg.omega_max)])
 
-        ref = self._ref.sample(tau + cfg.dt * np.arange(n + 1))
-        if not np.all(np.isfinite(ref)):
-            raise ValueError(f"the reference has non-finite states at t = {tau:.2f} s")
-        ref[:, 2] += 2.0 * math.pi * np.round((yaw - ref[0, 2]) / (2.0 * math.pi))
+        ref = self._sample_reference(tau)
+        ref[:, 2] += 2.0 * math.pi * round((yaw - ref[0, 2]) / (2.0 * math.pi))
         self._p[:] = ref.ravel()
         self._lbx[:5] = x0
         self._ubx[:5] = x0
@@ -301,7 +409,7 @@ class MPCController:
 
         shifted = self._w0.copy()
         t_start = time.perf_counter()
-        # never hand non-finite numbers to fatrop: it may report success on them and hang later
+        # never hand non-finite numbers to a solver: fatrop may report success on them and hang later
         sol = self._solve_checked(self._primary) if np.all(np.isfinite(self._w0)) else None
         solver = cfg.solver
         if sol is None:
@@ -324,26 +432,43 @@ class MPCController:
             self.last_solver = solver
             self._have_guess = True
         self._prev = sol
-        self.predicted = np.vstack([sol[7 * k : 7 * k + 5] for k in range(n + 1)])
-        self._last_cmd = VelocityCommand(float(self.predicted[1, 3]), float(self.predicted[1, 4]))
+        self.predicted = np.vstack([sol[: NZ * n].reshape(n, NZ)[:, :5], sol[NZ * n :]])
+        self._last_cmd = VelocityCommand(float(sol[NZ + 3]), float(sol[NZ + 4]))
         return self._last_cmd
 
     # ---------------------------------------------------------------- internal
-    def _solve_checked(self, solver: _BufferedSolver) -> np.ndarray | None:
-        """Run one solver; the solution if it reports success and passes the checks."""
+    def _sample_reference(self, tau: float) -> np.ndarray:
+        """Reference states (N + 1, 5) at tau, tau + dt, ... (from the table, see
+        `MPCConfig.reference_step`)."""
+        h = self.config.reference_step
+        if h <= 0.0:
+            ref = self._ref.sample(tau + self._arange)
+            if not np.all(np.isfinite(ref)):
+                raise ValueError(f"the reference has non-finite states at t = {tau:.2f} s")
+            return ref
+        tab = self._table
+        s = np.clip((tau + self._arange) / h, 0.0, len(tab) - 1.0)
+        i = np.minimum(s.astype(np.int64), len(tab) - 2)
+        frac = (s - i)[:, None]
+        return tab[i] * (1.0 - frac) + tab[i + 1] * frac
+
+    def _solve_checked(self, solver) -> np.ndarray | None:
+        """Run one solver; the solution if it reports success and passes the checks (a
+        solver that reports success on a solution failing them counts in `rejections`)."""
         try:
             success = solver()
         except RuntimeError as err:  # a solver may throw on bad input
             log.warning("MPC solver raised: %s", err)
             return None
+        if not success:
+            return None
         sol = solver.x
-        tol = self.config.check_tol
-        if not success or not np.all(np.isfinite(sol)):
+        if not solution_ok(sol, solver.g, self._lbx, self._ubx, self.config.check_tol):
+            self.rejections += 1
             return None
-        if np.max(np.abs(solver.g)) > tol:
-            return None
-        if np.any(sol < self._lbx - tol) or np.any(sol > self._ubx + tol):
-            return None
+        self.last_iterations = solver.iterations
+        self._prev_lam_x[:] = solver.lam_x
+        self._prev_lam_g[:] = solver.lam_g
         return sol.copy()
 
     def _warm_start(self, x0: np.ndarray, ref: np.ndarray) -> None:
@@ -362,8 +487,17 @@ class MPCController:
         w[2::7] += 2.0 * math.pi * round((x0[2] - prev[9]) / (2.0 * math.pi))  # follow yaw wraps
         np.clip(w, self._lbx, self._ubx, out=w)
         w[:5] = x0
+        # multipliers shifted the same way (an active-set QP starts from the last active set)
+        lx, lg = self._lam_x0, self._lam_g0
+        lx[:-7] = self._prev_lam_x[7:]
+        lx[-7:-5] = self._prev_lam_x[-7:-5]
+        lx[-5:] = self._prev_lam_x[-5:]
+        lg[:-5] = self._prev_lam_g[5:]
+        lg[-5:] = self._prev_lam_g[-5:]
 
     def _guess_from_reference(self, x0: np.ndarray, ref: np.ndarray) -> None:
+        self._lam_x0[:] = 0.0
+        self._lam_g0[:] = 0.0
         w = self._w0
         w[0::7] = ref[:, 0]
         w[1::7] = ref[:, 1]
@@ -373,3 +507,40 @@ class MPCController:
         w[5::7] = 0.0
         w[6::7] = 0.0
         w[:5] = x0
+
+
+
+def variable_bounds(cfg: MPCConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(lbx, ubx) of the NLP's variables: speed limits on the states of stages 1..N, rate
+    limits on the controls; stage 0's state is free here (each tick fixes it to the
+    measured state through these arrays)."""
+    n = cfg.horizon
+    lbx = np.full(NZ * n + 5, -np.inf)
+    ubx = np.full(NZ * n + 5, np.inf)
+    for k in range(1, n + 1):
+        lbx[NZ * k + 3], ubx[NZ * k + 3] = -cfg.v_rev, cfg.v_max
+        lbx[NZ * k + 4], ubx[NZ * k + 4] = -cfg.omega_max, cfg.omega_max
+    for k in range(n):
+        lbx[NZ * k + 5], ubx[NZ * k + 5] = -cfg.accel_max, cfg.accel_max
+        lbx[NZ * k + 6], ubx[NZ * k + 6] = -cfg.alpha_max, cfg.alpha_max
+    return lbx, ubx
+
+
+def solution_ok(sol: np.ndarray, g: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, tol: float) -> bool:
+    """Whether a solution is finite, satisfies the dynamics (|g| <= tol) and the bounds
+    (within tol)."""
+    if not np.all(np.isfinite(sol)) or not np.all(np.isfinite(g)):
+        return False
+    if g.size and np.max(np.abs(g)) > tol:
+        return False
+    return not (np.any(sol < lbx - tol) or np.any(sol > ubx + tol))
+
+
+def export_c(cfg: MPCConfig, out_dir: str | Path) -> Path:
+    """Write the generated C solver for `cfg` with its wrapper, the problem header and the
+    stand-alone demo `mpc_main.c` to `out_dir` (see mpc_main.c for the build line)."""
+    if cfg.solver != "sqp":
+        raise ValueError(f"only the 'sqp' solver is generated as C, got {cfg.solver!r}")
+    defines = {"N": cfg.horizon, "DT": cfg.dt, "V_MAX": cfg.v_max, "V_REV": cfg.v_rev, "OMEGA_MAX": cfg.omega_max,
+               "ACCEL_MAX": cfg.accel_max, "ALPHA_MAX": cfg.alpha_max, "CHECK_TOL": cfg.check_tol}
+    return mpc_codegen.write_sources(sqp_solver(cfg), defines, out_dir)

@@ -1,0 +1,129 @@
+"""The MPC's generated-C backend: agreement with the interpreted solver, the compile cache,
+the fallback without a compiler, residual checks of a non-converged generated solve, and the
+stand-alone C program."""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+import shutil
+import subprocess
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_mpc import DT, closed_loop, straight_west
+
+from wmnav_plan.control.mpc import MPCConfig, MPCController, export_c
+
+needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("mpc_cache")
+
+
+@pytest.fixture(scope="module")
+def c_mpc(cache) -> MPCController:
+    mpc = MPCController(MPCConfig(backend="c", cache_dir=str(cache)))
+    assert mpc.backend == "c" and mpc.backend_fallbacks == 0
+    return mpc
+
+
+@needs_cc
+def test_generated_solver_agrees_with_the_interpreted_one(c_mpc) -> None:
+    """The same problems (a cold start off the reference, then warm ticks of a closed loop)
+    give the same solutions from the C and the interpreted solver, within 1e-6."""
+    py = MPCController(MPCConfig())
+    ref = straight_west(6.0)
+    worst = 0.0
+    for mpc in (c_mpc, py):
+        mpc.set_reference(ref, t0=0.0)
+    state, v = np.array([0.0, 0.04, math.pi - 0.1]), 0.0
+    for k in range(25):
+        cmds = [m.step(tuple(state), v, 0.0, k * DT) for m in (c_mpc, py)]
+        assert c_mpc.last_status == py.last_status == "ok"
+        worst = max(worst, float(np.abs(c_mpc.predicted - py.predicted).max()))
+        assert abs(cmds[0].v - cmds[1].v) <= 1e-6 and abs(cmds[0].omega - cmds[1].omega) <= 1e-6
+        v = cmds[1].v
+        state = state + DT * np.array([v * math.cos(state[2]), v * math.sin(state[2]), cmds[1].omega])
+    assert worst <= 1e-6, worst
+    # and the raw solver outputs on one identical problem
+    for mpc in (c_mpc, py):
+        mpc._primary()
+    assert np.abs(c_mpc._primary.x - py._primary.x).max() <= 1e-6
+    assert np.abs(c_mpc._primary.lam_g - py._primary.lam_g).max() <= 1e-6
+
+
+@needs_cc
+def test_generated_solver_tracks_in_closed_loop(c_mpc) -> None:
+    errs, cmds, _, _ = closed_loop(c_mpc, straight_west(), np.array([0.0, 0.03, -math.pi + 0.05]), 120, t0=5.0)
+    assert c_mpc.done and c_mpc.fallbacks == 0 and c_mpc.rejections == 0
+    assert float(np.sqrt(np.mean(errs**2))) < 0.05
+    assert c_mpc.last_iterations == -1  # the generated solver reports no iteration count
+
+
+@needs_cc
+def test_library_is_compiled_once_per_problem_and_cached(c_mpc, cache) -> None:
+    libs = sorted(cache.glob("*/libwmnav_mpc.so"))
+    assert len(libs) == 1
+    mtime = libs[0].stat().st_mtime_ns
+    again = MPCController(replace(c_mpc.config, v_max=0.4))  # limits are runtime bounds: same library
+    assert again.backend == "c" and sorted(cache.glob("*/libwmnav_mpc.so")) == libs
+    assert libs[0].stat().st_mtime_ns == mtime
+
+
+def test_no_compiler_falls_back_to_the_interpreted_solver_logged_once(tmp_path, caplog) -> None:
+    cfg = MPCConfig(horizon=5, backend="c", cache_dir=str(tmp_path), compiler="no-such-cc-wmnav")
+    with caplog.at_level(logging.WARNING, logger="wmnav_plan.control.mpc_codegen"):
+        mpcs = [MPCController(cfg) for _ in range(2)]
+    assert [m.backend for m in mpcs] == ["python", "python"]
+    assert [m.backend_fallbacks for m in mpcs] == [1, 1]
+    assert sum("no-such-cc-wmnav" in r.getMessage() for r in caplog.records) == 1
+    mpc = mpcs[0]
+    errs, _, _, _ = closed_loop(mpc, straight_west(3.0), np.array([0.0, 0.0, math.pi]), 60)
+    assert mpc.last_status in ("ok", "done") and mpc.fallbacks == 0
+
+
+def test_failing_compiler_falls_back(tmp_path) -> None:
+    false = shutil.which("false")
+    if false is None:
+        pytest.skip("no `false` command")
+    mpc = MPCController(MPCConfig(horizon=5, backend="c", cache_dir=str(tmp_path), compiler=false))
+    assert mpc.backend == "python" and mpc.backend_fallbacks == 1
+    assert not list(tmp_path.glob("*/libwmnav_mpc.so"))
+
+
+@needs_cc
+def test_unconverged_generated_solve_is_rejected_by_the_residual_check(cache) -> None:
+    """The generated solver returns 0 after its iteration limit whether converged or not;
+    one SQP iteration from a cold start off the reference leaves a dynamics residual, which
+    the check rejects (counted) before IPOPT takes over."""
+    mpc = MPCController(MPCConfig(horizon=5, backend="c", cache_dir=str(cache), max_iter=1))
+    assert mpc.backend == "c"
+    ref = straight_west(3.0)
+    mpc.set_reference(ref, t0=0.0)
+    cmd = mpc.step((0.0, 0.1, math.pi - 0.3), 0.0, 0.0, 0.0)
+    assert mpc.rejections == 1 and mpc.fallbacks == 1 and mpc.last_solver == "ipopt"
+    assert np.max(np.abs(mpc._primary.g)) > mpc.config.check_tol
+    assert math.isfinite(cmd.v) and math.isfinite(cmd.omega)
+
+
+@pytest.mark.slow
+@needs_cc
+def test_standalone_c_program_builds_and_tracks(tmp_path) -> None:
+    """export_c writes the sources; mpc_main.c builds with the system compiler alone (no
+    CasADi, no Python) and tracks its circular reference with every solve checked."""
+    out = export_c(MPCConfig(), tmp_path / "mpc_c")
+    exe = out / "mpc_main"
+    build = subprocess.run(["cc", "-O1", "-std=c99", "-DCASADI_MAX_NUM_THREADS=4", "mpc_main.c", "wmnav_mpc.c",
+                            "wmnav_mpc_nlp.c", "-lm", "-o", str(exe)], cwd=out, capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr[-2000:]
+    run = subprocess.run([str(exe), "200"], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, (run.stdout, run.stderr)
+    fields = dict(re.findall(r"(\w+)=([-+.\w]+)", run.stdout))
+    assert fields["ticks"] == "200" and fields["rejected"] == "0"
+    assert float(fields["rmse_m"]) < 0.05 and float(fields["max_violation"]) <= 1e-5
+    assert float(fields["solve_us_median"]) > 0.0
