@@ -268,7 +268,7 @@ class MPCController:
 
     Threads: `step` is the one call a control loop makes. With `backend="c"` its solve (the
     bulk of a tick) runs in C without the GIL, so other Python threads run meanwhile; the
-    rest of `step` (~0.1 ms of numpy) holds it. One controller must not be stepped from two
+    rest of `step` (~0.05 ms of numpy) holds it. One controller must not be stepped from two
     threads at once.
     """
 

@@ -24,6 +24,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import weakref
 from pathlib import Path
 
@@ -43,6 +44,7 @@ BUILD_TIMEOUT_S = 300.0
 """A compiler run taking longer than this counts as a failed build, seconds."""
 
 _warned: set[str] = set()
+_new_lock = threading.Lock()  # the generated checkout of solver memory is not thread-safe
 
 
 class CBuildError(RuntimeError):
@@ -142,11 +144,12 @@ class CSolver:
         for a in arrays_in:
             if a.dtype != np.float64 or not a.flags.c_contiguous:
                 raise CBuildError("the C solver's inputs must be contiguous float64 arrays")
-        ctx = lib.wmnav_mpc_new()
+        with _new_lock:
+            ctx = lib.wmnav_mpc_new()
         if not ctx:
             raise CBuildError("wmnav_mpc_new failed (out of memory or of solver memory slots)")
         self._lib, self._ctx = lib, ctypes.c_void_p(ctx)
-        self._finalizer = weakref.finalize(self, lib.wmnav_mpc_free, self._ctx)
+        self._finalizer = weakref.finalize(self, _free, lib, self._ctx)
         self.x = np.zeros(nx)
         self.f = np.zeros(1)
         self.g = np.zeros(ng)
@@ -180,3 +183,8 @@ def load_c_solver(solver: ca.Function, compiler: str, cache_dir: str | Path | No
             _warned.add(reason)
             log.warning("MPC: generated C solver unavailable, using the interpreted one: %s", reason)
         return None
+
+
+def _free(lib: ctypes.CDLL, ctx: ctypes.c_void_p) -> None:
+    with _new_lock:
+        lib.wmnav_mpc_free(ctx)
