@@ -14,6 +14,7 @@ import pytest
 
 from wmnav_plan.interfaces import VLM, CameraView, Marker, Panorama, SemanticLabel, VLMImage, VLMRequest
 from wmnav_plan.viz.mosaic import panorama_mosaic, semantic_mosaic
+from wmnav_plan.vlm.errors import VLMError
 from wmnav_plan.vlm.offline import OfflineVLM, OfflineVLMConfig, estimate_tokens_in
 from wmnav_plan.vlm.priors import GOAL_CATEGORIES, load_priors
 from wmnav_plan.vlm.prompt_reading import history_entries, previous_subtask
@@ -358,12 +359,12 @@ def test_replies_are_strict_json_of_the_documented_shape():
 
 def test_unknown_task_and_unreadable_requests_raise():
     vlm = OfflineVLM()
-    with pytest.raises(ValueError, match="unknown VLM task"):
+    with pytest.raises(VLMError, match="unknown VLM task"):
         vlm.complete(VLMRequest("navigate", prompt("plan"), [image(bedroom())]))
-    with pytest.raises(ValueError, match="Goal category"):
+    with pytest.raises(VLMError, match="Goal category"):
         vlm.complete(VLMRequest("plan", "find a bed", [image(bedroom())]))
     no_sem = VLMImage(rgb=np.zeros((240, 320, 3), np.uint8))
-    with pytest.raises(ValueError, match="semantic"):
+    with pytest.raises(VLMError, match="semantic"):
         vlm.complete(VLMRequest("plan", prompt("plan"), [no_sem]))
 
 
@@ -480,3 +481,15 @@ def test_offline_vlm_imports_nothing_of_the_simulator():
                     (name, m)
     params = list(inspect.signature(OfflineVLM.complete).parameters)
     assert params == ["self", "request"]
+
+
+def test_an_unreadable_request_is_the_clients_counted_fallback():
+    from wmnav_plan.policy.records import StepRecord
+    from wmnav_plan.vlm.client import VLMClient
+    from wmnav_plan.vlm.parsing import fallback_value
+
+    client, rec = VLMClient(OfflineVLM()), StepRecord(0)
+    no_sem = VLMImage(rgb=np.zeros((240, 320, 3), np.uint8))
+    value = client.ask(rec, "plan", "plan", [no_sem], goal="bed", explanation="", previous_subtask="")
+    assert value == fallback_value("plan")
+    assert client.errors == 1 and rec.vlm_calls[-1].status == "error" and "semantic" in rec.vlm_calls[-1].error

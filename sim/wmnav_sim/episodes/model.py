@@ -10,8 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from wmnav_plan.errors import UserError
 
-class EpisodeError(ValueError):
+
+class EpisodeError(UserError):
     """Bad episode input or a malformed episodes file; the message names what is wrong."""
 
 

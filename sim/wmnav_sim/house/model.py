@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from wmnav_plan.errors import UserError
 from wmnav_plan.vocabulary import GOAL_CATEGORIES, ROOM_TYPES
 
 DISTRACTOR_CATEGORIES: tuple[str, ...] = (
@@ -22,7 +23,7 @@ DISTRACTOR_CATEGORIES: tuple[str, ...] = (
 Point = tuple[float, float]
 
 
-class HouseError(ValueError):
+class HouseError(UserError):
     """A house that cannot be used; the message names what is wrong."""
 
 

@@ -25,6 +25,7 @@ from typing import Any
 
 import tomli_w
 
+from wmnav_plan.errors import UserError
 from wmnav_plan.experiment.eval_runner import EpisodeJob, EvalConfig, WorkerCrashed, make_vlm, sigint_handler
 from wmnav_plan.experiment.eval_store import EvalStore, StoreError
 
@@ -33,7 +34,7 @@ PROG = "wmnav-plan eval"
 SEED_RULE = "episode seed = crc32(episode_id) & 0x7fffffff (env noise, agent, VLM); fresh agent and VLM per episode"
 
 
-class EvalError(ValueError):
+class EvalError(UserError):
     """Bad eval input (arguments, episodes file, houses); the message says what and why."""
 
 

@@ -4,8 +4,9 @@ its JSON and a top-down picture, and print a one-line summary."""
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+
+from wmnav_plan.errors import OutputError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -20,25 +21,20 @@ def run(args: argparse.Namespace) -> int:
     from wmnav_sim.house.io import HouseError, load_house, save_house
     from wmnav_sim.house.topdown import save_topdown
 
-    try:
-        if args.house is not None:
-            house = load_house(args.house)
-        else:
-            from wmnav_sim.house.generator import GeneratorConfig, generate_house
+    if args.house is not None:
+        house = load_house(args.house)
+    else:
+        from wmnav_sim.house.generator import GeneratorConfig, generate_house
 
-            if args.rooms is not None and not 1 <= args.rooms <= 12:
-                raise HouseError(f"--rooms must be 1-12, got {args.rooms}")
-            house = generate_house(args.seed, GeneratorConfig(n_rooms=args.rooms))
-    except HouseError as e:
-        print(f"wmnav-plan house: {e}", file=sys.stderr)
-        return 2
+        if args.rooms is not None and not 1 <= args.rooms <= 12:
+            raise HouseError(f"--rooms must be 1-12, got {args.rooms}")
+        house = generate_house(args.seed, GeneratorConfig(n_rooms=args.rooms))
     try:
         args.out.mkdir(parents=True, exist_ok=True)
         save_house(house, args.out / "house.json")
         save_topdown(house, args.out / "topdown.png")
     except OSError as e:
-        print(f"wmnav-plan house: cannot write to {args.out}: {e.strerror}", file=sys.stderr)
-        return 2
+        raise OutputError.of(args.out, e) from None
     cats = ", ".join(house.goal_categories()) or "none"
     print(f"{house.id}: {len(house.rooms)} rooms, {len(house.doors)} doors, {len(house.objects)} objects "
           f"(goal categories: {cats}) -> {args.out}/house.json, {args.out}/topdown.png")

@@ -14,6 +14,8 @@ import importlib
 import logging
 import sys
 
+from wmnav_plan.errors import UserError
+
 # sub-command -> (module, one-line help)
 _COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("wmnav_plan.cli.run_cmd", "run one episode on the embedded defaults or a given house"),
@@ -45,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     module = importlib.import_module(_COMMANDS[args.command][0])
     try:
         return int(module.run(args))
+    except UserError as e:
+        print(f"wmnav-plan {args.command}: {e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("wmnav-plan: interrupted", file=sys.stderr)
         return 130

@@ -13,20 +13,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from wmnav_plan.errors import UserError
 from wmnav_plan.eval.aggregate import RULES, aggregate
 
 from wmnav_plan.experiment.eval_store import CONFIG, EPISODES, RESULTS, StoreError, read_rows
 
-PROG = "wmnav-plan report"
 
 
-class ReportError(ValueError):
+class ReportError(UserError):
     """A directory that is not a readable eval run."""
 
 
@@ -148,11 +147,7 @@ NOTE = ("SR: Habitat's rule (stop called within 0.1 m of the goal region, i.e. a
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        runs = [load_run(d) for d in args.dirs]
-    except ReportError as e:
-        print(f"{PROG}: {e}", file=sys.stderr)
-        return 2
+    runs = [load_run(d) for d in args.dirs]
     rows = table(runs)
     print(render_markdown(rows) if args.markdown else render_text(rows))
     print()

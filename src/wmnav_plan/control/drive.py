@@ -13,13 +13,35 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
 from wmnav_plan.estimation.ekf import PoseEKF
 from wmnav_plan.interfaces import Pose2D, Robot, StepResult, VelocityCommand, wrap_angle
 
-STOP_REASONS = ("reached", "no_path", "collision", "stuck", "timeout", "solver_failure", "start_blocked")
+class ExecutionOutcome(StrEnum):
+    """Why the execution of one action stopped (str-valued: reports and JSON keep the words)."""
+
+    REACHED = "reached"
+    """At the goal, within the executor's tolerance."""
+    NO_PATH = "no_path"
+    """The planner found no path to the goal (or to free space near it)."""
+    START_BLOCKED = "start_blocked"
+    """The robot's own cell is blocked on the map: no plan can start there."""
+    COLLISION = "collision"
+    """A contact ended the attempt."""
+    STUCK = "stuck"
+    """No progress for too long."""
+    BLOCKED = "blocked"
+    """The map changed under the trajectory: the last replan was not tracked."""
+    TIMEOUT = "timeout"
+    """Out of time for this action."""
+    SOLVER_FAILURE = "solver_failure"
+    """The trajectory optimiser or the MPC failed."""
+
+
+STOP_REASONS = tuple(ExecutionOutcome)
 
 PURE_TURN_R_M = 0.1
 """A polar action with r below this is a pure turn in place (no move), metres."""
@@ -50,8 +72,8 @@ class ExecutionReport:
     goal: tuple[float, float]
     """The action's goal point, world metres (from the pose estimate at the start)."""
     reached: bool = False
-    reason: str = ""
-    """Why it stopped: one of STOP_REASONS."""
+    reason: ExecutionOutcome | str = ""
+    """Why it stopped (an ExecutionOutcome; "" until it has)."""
     goal_used: tuple[float, float] | None = None
     """The goal after snapping to free space, world metres."""
     planned_paths: list[np.ndarray] = field(default_factory=list)

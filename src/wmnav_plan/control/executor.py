@@ -28,7 +28,7 @@ from wmnav_plan.planning.ompl_planner import OMPLPlanner, PlannerConfig
 from wmnav_plan.planning.trajopt import TrajectoryOptimizer, TrajOptConfig, time_parametrize
 from wmnav_plan.control.mpc import MPCConfig, MPCController, TimedReference
 
-from .drive import Driver, ExecutionReport, PolarAction, Stopwatch
+from .drive import Driver, ExecutionOutcome, ExecutionReport, PolarAction, Stopwatch
 
 
 @dataclass
@@ -103,7 +103,7 @@ class OptimisingExecutor:
                 d.rotate_by(rep, math.pi / 4)
                 rep.recoveries.append("rotate")
             self._look(rep)  # "blocked" or after a recovery: see again, then replan
-        rep.reason = outcome
+        rep.reason = ExecutionOutcome(outcome)
         rep.reached = outcome == "reached"
         if outcome == "no_path":
             # face the goal so that the next observation covers it

@@ -12,7 +12,7 @@ import numpy as np
 
 from wmnav_plan.interfaces import VelocityCommand, wrap_angle
 
-from .drive import Driver, ExecutionReport, PolarAction
+from .drive import Driver, ExecutionOutcome, ExecutionReport, PolarAction
 
 
 @dataclass
@@ -43,7 +43,7 @@ class NaiveExecutor:
         goal = action.goal_from(start)
         rep = ExecutionReport(self.name, action, goal, goal_used=goal)
         if not d.rotate_by(rep, wrap_angle(action.theta)):
-            rep.reason = "collision" if rep.collisions else "timeout"
+            rep.reason = ExecutionOutcome.COLLISION if rep.collisions else ExecutionOutcome.TIMEOUT
             return self._finish(rep, t0)
         heading = wrap_angle(start.yaw + action.theta)
         p0 = d.pose
@@ -54,17 +54,17 @@ class NaiveExecutor:
             along = (p.x - p0.x) * math.cos(heading) + (p.y - p0.y) * math.sin(heading)
             remaining = action.r - along
             if remaining < cfg.goal_tolerance:
-                rep.reached, rep.reason = True, "reached"
+                rep.reached, rep.reason = True, ExecutionOutcome.REACHED
                 break
             v = min(v_cap, math.sqrt(2.0 * spec.accel_max * 0.8 * max(remaining, 0.0)))
             w = float(np.clip(cfg.k_heading * wrap_angle(heading - p.yaw), -spec.omega_max, spec.omega_max))
             if d.tick(VelocityCommand(v, w), rep).contacts:
-                rep.reason = "collision"
+                rep.reason = ExecutionOutcome.COLLISION
                 if cfg.back_off_on_contact:
                     d.back_off(rep)
                 break
         else:
-            rep.reason = "timeout"
+            rep.reason = ExecutionOutcome.TIMEOUT
         d.stop(rep)
         return self._finish(rep, t0)
 

@@ -24,6 +24,8 @@ from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Any
 
+from .sim_episode import FailureCause
+
 log = logging.getLogger(__name__)
 
 
@@ -195,7 +197,7 @@ ROW_KEYS = ("episode_id", "scene_id", "object_category", "success", "spl", "soft
 def _error_row(ep, seed: int, error: str, wall_s: float) -> dict[str, Any]:
     return {"episode_id": ep.episode_id, "scene_id": ep.scene_id, "object_category": ep.object_category,
             "success": False, "spl": 0.0, "soft_spl": 0.0, "distance_to_goal": ep.geodesic_distance, "steps": 0,
-            "path_length": 0.0, "collisions": 0, "failure_cause": "setup_error", "vlm_calls": 0,
+            "path_length": 0.0, "collisions": 0, "failure_cause": FailureCause.SETUP_ERROR, "vlm_calls": 0,
             "parse_failures": 0, "success_lenient": False, "spl_lenient": 0.0,
             "geodesic_distance": ep.geodesic_distance, "stopped": False, "tokens_in": 0, "tokens_out": 0,
             "ekf_pos_rmse_m": None, "sim_time_s": 0.0, "error": error, "moves": 0, "turn_backs": 0,

@@ -19,6 +19,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from wmnav_plan.errors import UserError
+
 log = logging.getLogger(__name__)
 
 CONFIG = "config.toml"
@@ -26,7 +28,7 @@ EPISODES = "episodes.jsonl"
 RESULTS = "results.json"
 
 
-class StoreError(ValueError):
+class StoreError(UserError):
     """The output directory cannot be used (another run's results, unreadable files)."""
 
 

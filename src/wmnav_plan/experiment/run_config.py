@@ -11,6 +11,7 @@ from typing import Any
 
 import tomli_w
 
+from wmnav_plan.errors import UserError
 from wmnav_plan.policy.presets import AGENTS, WMNAV_PRESETS, wmnav_config
 from wmnav_plan.policy.stack import EXECUTORS
 from wmnav_plan.vlm.backends.factory import BACKENDS as VLMS
@@ -18,7 +19,7 @@ from wmnav_plan.vlm.backends.factory import BACKENDS as VLMS
 SIM_CONFIGS = ("realistic", "odometry_only", "ideal")
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError):
     """A configuration that cannot be used; the message says which field and why."""
 
 

@@ -8,10 +8,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
+from wmnav_plan.control.drive import ExecutionOutcome
 from wmnav_plan.eval.oscillation import oscillation
 from wmnav_plan.interfaces import Agent, Pose2D
 from wmnav_plan.policy.records import StepRecord
@@ -46,21 +48,42 @@ class SimEpisodeResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def failure_cause(trace: EpisodeTrace, success: bool, stuck: bool) -> str:
-    """Why an episode failed ("" when it succeeded)."""
+class FailureCause(StrEnum):
+    """Why an episode failed (str-valued: episodes.jsonl and results.json keep the words)."""
+
+    NONE = ""
+    """It succeeded."""
+    SETUP_ERROR = "setup_error"
+    """The episode could not be set up (house, environment or agent)."""
+    AGENT_ERROR = "agent_error"
+    """The agent raised."""
+    FALSE_POSITIVE_STOP = "false_positive_stop"
+    """The agent stopped away from the goal."""
+    NEVER_SAW_GOAL = "never_saw_goal"
+    """The agent never located the goal."""
+    STUCK = "stuck"
+    """The last steps moved the robot (almost) nowhere."""
+    PLANNER_FAILURE = "planner_failure"
+    """The planner found no path at the end."""
+    OUT_OF_STEPS = "out_of_steps"
+    """The step budget ran out."""
+
+
+def failure_cause(trace: EpisodeTrace, success: bool, stuck: bool) -> FailureCause:
+    """Why an episode failed (NONE when it succeeded)."""
     if success:
-        return ""
+        return FailureCause.NONE
     if trace.error:
-        return "agent_error"
+        return FailureCause.AGENT_ERROR
     if trace.stopped:
-        return "false_positive_stop"
+        return FailureCause.FALSE_POSITIVE_STOP
     if not any(r.goal_flag or r.stage == "goal" for r in trace.records):
-        return "never_saw_goal"
+        return FailureCause.NEVER_SAW_GOAL
     if stuck:
-        return "stuck"
-    if any((r.execution or {}).get("reason") == "no_path" for r in trace.records[-3:]):
-        return "planner_failure"
-    return "out_of_steps"
+        return FailureCause.STUCK
+    if any((r.execution or {}).get("reason") == ExecutionOutcome.NO_PATH for r in trace.records[-3:]):
+        return FailureCause.PLANNER_FAILURE
+    return FailureCause.OUT_OF_STEPS
 
 
 def run_sim_episode(spec: EpisodeSpec, agent: Agent, env, stack_config: StackConfig | None = None,

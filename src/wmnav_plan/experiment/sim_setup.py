@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from wmnav_plan.errors import UserError
 from wmnav_plan.interfaces import CameraSpec
 from wmnav_plan.policy.stack import StackConfig
 
@@ -13,7 +14,7 @@ from .run_config import RunConfig
 from .sim_episode import EpisodeSpec
 
 
-class SetupError(ValueError):
+class SetupError(UserError):
     """The episode cannot be set up (e.g. no reachable goal); the message says why."""
 
 

@@ -28,7 +28,7 @@ from .detect import DetectorConfig, locate_goal
 from .frontier import nearest_frontier
 from .markers import draw_markers
 from .proposer import ActionProposer, ProposerConfig
-from .records import StepRecord, summarise_execution
+from .records import StepRecord, StopReason, summarise_execution
 from .stack import NavStack
 
 
@@ -70,7 +70,7 @@ class _Base:
         rec.stage, rec.goal_flag, rec.goal_point = "goal", True, g
         d = math.hypot(g[0] - pose.x, g[1] - pose.y)
         if d <= self.d_thres:
-            rec.stop, rec.stop_reason = True, "within_d_thres"
+            rec.stop, rec.stop_reason = True, StopReason.WITHIN_D_THRES
             return None
         return PolarAction(d, wrap_angle(math.atan2(g[1] - pose.y, g[0] - pose.x) - pose.yaw))
 
@@ -186,7 +186,7 @@ class VLMnavAgent(_Base):
         img = VLMImage(view.rgb, view.semantic, view.labels, (), "forward")
         stop = self.vlm.ask(rec, "stop", "stop", [img], goal=self.goal, subtask=GOAL_NAMES[self.goal])
         if stop.stop:
-            rec.stop, rec.stop_reason = True, "stop_vlm"
+            rec.stop, rec.stop_reason = True, StopReason.STOP_VLM
             return rec
         nav = compute_navigability(view, self.config.navigability)
         cands = self.proposer.propose_exploration(nav, view, pose, explored=self.stack.occupancy,

@@ -4,10 +4,24 @@ plain data so that it serialises to one JSON line."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from enum import StrEnum
 from typing import Any
 
 from wmnav_plan.control.drive import ExecutionReport
 from wmnav_plan.vlm.records import VLMCall
+
+
+class StopReason(StrEnum):
+    """Why an agent called stop (str-valued: the step log keeps the words)."""
+
+    NONE = ""
+    """It did not stop."""
+    WITHIN_D_THRES = "within_d_thres"
+    """The located goal is within the stop distance."""
+    CLOSEST_REACHABLE = "closest_reachable"
+    """The robot is as close to the located goal as the map lets it get."""
+    STOP_VLM = "stop_vlm"
+    """The VLM's stop vote said stop."""
 
 
 @dataclass
@@ -35,7 +49,8 @@ class StepRecord:
     goal_point: tuple[float, float] | None = None
     """The averaged located goal point, world metres (estimated frame)."""
     stop: bool = False
-    stop_reason: str = ""
+    stop_reason: StopReason = StopReason.NONE
+    """Why the agent stopped at this step (NONE when it did not)."""
     pose_est: tuple[float, float, float] | None = None
     """EKF pose at the start of the step (x, y, yaw)."""
     pose_true: tuple[float, float, float] | None = None

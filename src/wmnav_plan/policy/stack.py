@@ -12,7 +12,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from wmnav_plan.control.drive import PURE_TURN_R_M, Driver, ExecutionReport, PolarAction
+from wmnav_plan.control.drive import PURE_TURN_R_M, Driver, ExecutionOutcome, ExecutionReport, PolarAction
 from wmnav_plan.control.executor import ExecutorConfig, OptimisingExecutor
 from wmnav_plan.control.naive import NaiveConfig, NaiveExecutor
 from wmnav_plan.estimation.ekf import EKFConfig, PoseEKF
@@ -91,7 +91,8 @@ class NavStack:
         if action.r < PURE_TURN_R_M:
             rep = ExecutionReport("turn", action, (self.pose.x, self.pose.y))
             rep.reached = self.driver.rotate_by(rep, action.theta)
-            rep.reason = "reached" if rep.reached else ("collision" if rep.collisions else "timeout")
+            rep.reason = ExecutionOutcome.REACHED if rep.reached else (
+                ExecutionOutcome.COLLISION if rep.collisions else ExecutionOutcome.TIMEOUT)
             self.driver.stop(rep)
         else:
             rep = self.executor.execute(action)

@@ -31,7 +31,7 @@ from wmnav_plan.world_model.cvm import CuriosityValueMap, CVMConfig
 
 from .markers import draw_markers
 from .proposer import ActionProposer, Candidate, ProposerConfig
-from .records import StepRecord, summarise_execution
+from .records import StepRecord, StopReason, summarise_execution
 from .stack import NavStack
 
 MEMORIES = ("none", "text_image", "cvm")
@@ -167,7 +167,7 @@ class WMNavAgent:
                 stop = self.vlm.ask(rec, "stop", "stop", [_image(view, caption="stop check")], goal=self.goal,
                                     subtask=self.subtask)
                 if stop.stop:
-                    rec.stop, rec.stop_reason = True, "stop_vlm"
+                    rec.stop, rec.stop_reason = True, StopReason.STOP_VLM
                     rec.timing["act"] = time.perf_counter() - t
                     return rec
             action = self._explore(rec, view, nav)
@@ -191,11 +191,11 @@ class WMNavAgent:
         rec.goal_point = g
         d = math.hypot(g[0] - p.x, g[1] - p.y)
         if d <= self.config.d_thres:
-            rec.stage, rec.stop, rec.stop_reason, rec.goal_flag = "goal", True, "within_d_thres", True
+            rec.stage, rec.stop, rec.stop_reason, rec.goal_flag = "goal", True, StopReason.WITHIN_D_THRES, True
             return True
         if self.approached and d <= self.config.approach_stop * self.config.d_thres:
             # the executor reached the free point nearest the goal point: no closer is possible
-            rec.stage, rec.stop, rec.stop_reason, rec.goal_flag = "goal", True, "closest_reachable", True
+            rec.stage, rec.stop, rec.stop_reason, rec.goal_flag = "goal", True, StopReason.CLOSEST_REACHABLE, True
             return True
         return False
 
@@ -254,7 +254,7 @@ class WMNavAgent:
         self.cvm.reset_disc(g[0], g[1])
         d = math.hypot(g[0] - pose.x, g[1] - pose.y)
         if d <= self.config.d_thres:
-            rec.stop, rec.stop_reason = True, "within_d_thres"
+            rec.stop, rec.stop_reason = True, StopReason.WITHIN_D_THRES
             return None
         return PolarAction(d, wrap_angle(math.atan2(g[1] - pose.y, g[0] - pose.x) - pose.yaw))
 

@@ -29,6 +29,7 @@ import numpy as np
 
 from wmnav_plan.interfaces import VLMImage, VLMReply, VLMRequest
 from wmnav_plan.vlm import prompt_reading as pr
+from wmnav_plan.vlm.errors import VLMUnreadableRequest
 from wmnav_plan.vlm.offline_actions import ActionConfig, explore_choice, goal_choice, stop_decision
 from wmnav_plan.vlm.offline_world import (
     Direction, WorldConfig, object_name, plan_subtask, predict_direction, recent_room_counts,
@@ -99,11 +100,12 @@ class OfflineVLM:
 
     # -- the protocol ------------------------------------------------------------------------
     def complete(self, request: VLMRequest) -> VLMReply:
-        """Answer one request. Raises ValueError for an unknown task or a request the offline
-        VLM cannot read (no goal line, no semantic image)."""
+        """Answer one request. Raises VLMUnreadableRequest (a VLMError: the client's counted
+        fallback) for an unknown task or a request the offline VLM cannot read (no goal line,
+        no mosaic layout, no semantic image)."""
         t0 = time.perf_counter()
         if request.task not in TASKS:
-            raise ValueError(f"unknown VLM task {request.task!r}; the offline VLM answers {list(TASKS)}")
+            raise VLMUnreadableRequest(f"unknown VLM task {request.task!r}; the offline VLM answers {list(TASKS)}")
         goal = pr.goal_category(request.prompt)
         answer = getattr(self, f"_{request.task}")(request, goal)
         text = json.dumps(answer)
@@ -176,13 +178,13 @@ class OfflineVLM:
     @staticmethod
     def _image(request: VLMRequest, task: str) -> VLMImage:
         if not request.images:
-            raise ValueError(f"a {task} request needs an image; got none")
+            raise VLMUnreadableRequest(f"a {task} request needs an image; got none")
         image = request.images[0]
         if image.semantic is None:
-            raise ValueError(f"the offline VLM reads semantic labels: the {task} request's first image "
+            raise VLMUnreadableRequest(f"the offline VLM reads semantic labels: the {task} request's first image "
                              f"({image.caption or 'no caption'}) has no semantic image")
         if image.semantic.shape[:2] != image.rgb.shape[:2]:
-            raise ValueError(f"semantic image {image.semantic.shape[:2]} does not match rgb {image.rgb.shape[:2]}")
+            raise VLMUnreadableRequest(f"semantic image {image.semantic.shape[:2]} does not match rgb {image.rgb.shape[:2]}")
         return image
 
     def _read(self, semantic: np.ndarray, image: VLMImage, goal: str) -> SceneReading:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import re
 
+from wmnav_plan.vlm.errors import VLMUnreadableRequest
 from wmnav_plan.vocabulary import GOAL_CATEGORIES, ROOM_NAMES
 
 ROOM_PATTERNS: dict[str, re.Pattern[str]] = {
@@ -31,27 +32,27 @@ _NONE_VALUES = {"", "none", "(none)", "n/a", "-", "null", "no subtask yet", "not
 
 
 def goal_category(prompt: str) -> str:
-    """The key on the `Goal category:` line. Raises ValueError when missing or unknown."""
+    """The key on the `Goal category:` line. Raises VLMUnreadableRequest when missing or unknown."""
     m = re.search(r"^\s*Goal category:\s*(\S+)\s*$", prompt, re.M)
     if m is None:
-        raise ValueError("the prompt has no 'Goal category: <category>' line")
+        raise VLMUnreadableRequest("the prompt has no 'Goal category: <category>' line")
     goal = m.group(1)
     if goal not in GOAL_CATEGORIES:
-        raise ValueError(f"unknown goal category {goal!r} in the prompt; known: {list(GOAL_CATEGORIES)}")
+        raise VLMUnreadableRequest(f"unknown goal category {goal!r} in the prompt; known: {list(GOAL_CATEGORIES)}")
     return goal
 
 
 def mosaic_layout(prompt: str) -> tuple[int, int, list[int]]:
-    """(rows, cols, angles row-major) from the `Layout:` line. Raises ValueError when the line
+    """(rows, cols, angles row-major) from the `Layout:` line. Raises VLMUnreadableRequest when the line
     is missing or its angle count does not fill the grid."""
     m = re.search(r"^\s*Layout:\s*(\d+)\s*x\s*(\d+)\s+mosaic,\s*angles\s+([\d\s]+?)\s*\(row-major\)", prompt,
                   re.M | re.I)
     if m is None:
-        raise ValueError("the predict prompt has no 'Layout: RxC mosaic, angles ... (row-major)' line")
+        raise VLMUnreadableRequest("the predict prompt has no 'Layout: RxC mosaic, angles ... (row-major)' line")
     rows, cols = int(m.group(1)), int(m.group(2))
     angles = [int(a) for a in m.group(3).split()]
     if rows < 1 or cols < 1 or len(angles) != rows * cols:
-        raise ValueError(f"layout {rows}x{cols} does not match its {len(angles)} angles")
+        raise VLMUnreadableRequest(f"layout {rows}x{cols} does not match its {len(angles)} angles")
     return rows, cols, angles
 
 

@@ -4,13 +4,14 @@ VLMClient turns it into the task's counted fallback); a bad configuration is a
 
 from __future__ import annotations
 
+from wmnav_plan.errors import UserError
 from wmnav_plan.vlm.errors import VLMError
 
 RETRY_STATUSES: frozenset[int] = frozenset({408, 409, 429} | set(range(500, 600)))
 """HTTP statuses worth another attempt: timeout, conflict, rate limit, server errors."""
 
 
-class BackendConfigError(ValueError):
+class BackendConfigError(UserError):
     """A backend configuration that cannot be used; the message names the file and field."""
 
 
