@@ -80,3 +80,59 @@ def test_baselines_run_on_the_same_stack(env, agent):
     assert not res.trace.error
     assert res.metrics["collisions"] == 0
     assert (res.metrics["vlm_calls"] > 0) == (agent == "vlmnav")
+
+
+class _Recording:
+    """An offline VLM that keeps every predict request it answers."""
+
+    name = "offline"
+
+    def __init__(self) -> None:
+        self.vlm = OfflineVLM()
+        self.predicts = []
+
+    def complete(self, request):
+        if request.task == "predict":
+            self.predicts.append(request)
+        return self.vlm.complete(request)
+
+
+def test_text_image_memory_sends_the_trajectory_map_and_the_offline_vlm_reads_it(env):
+    import json
+    import math
+
+    from wmnav_sim.house.generator import GeneratorConfig, generate_house
+
+    from wmnav_plan.vlm.offline_memory import read_map
+    from wmnav_plan.vlm.prompt_reading import map_span
+    from wmnav_plan.vocabulary import PANORAMA_ANGLES
+
+    house = generate_house(5, GeneratorConfig(n_rooms=4))
+    backend = _Recording()
+    a = build_agent("wmnav", backend, preset="c")
+    res = run_sim_episode(EpisodeSpec(house, house.start, "toilet"), a, env, seed=1, max_steps=4)
+    assert not res.trace.error
+    assert len(backend.predicts) >= 2
+    moved = 0
+    for k, req in enumerate(backend.predicts):
+        assert len(req.images) == 2
+        mos, tmap = req.images
+        assert mos.caption == "mosaic" and tmap.caption == "trajectory map" and tmap.semantic is None
+        reading = read_map(tmap.rgb, list(PANORAMA_ANGLES), map_span(req.prompt))
+        assert reading is not None
+        if k == 0:
+            assert reading.came_from is None  # nothing travelled yet
+            continue
+        action = res.trace.records[k - 1].action
+        if action is None or action[0] < 0.5:
+            continue
+        # the robot drove forward at the previous step: the map shows the path behind it
+        moved += 1
+        assert reading.came_from in (150, 210), reading
+        with_map = json.loads(backend.vlm.complete(req).text)
+        without = json.loads(backend.vlm.complete(replace(req, images=[mos])).text)
+        assert with_map != without
+        expl = {d["angle"]: d["explanation"] for d in with_map["directions"]}
+        assert "came from this way" in expl[reading.came_from]
+        assert math.isfinite(reading.heading_deg)
+    assert moved >= 1

@@ -98,7 +98,7 @@ def prompt(task: str, goal: str = "bed", **fields) -> str:
         name = {"predict": "predict", "plan": "plan"}.get(task, task)
         defaults = {"predict": {"memory_text": ""}, "plan": {"explanation": "", "previous_subtask": ""},
                     "explore_action": {"subtask": "", "n_markers": 0}, "goal_action": {"n_markers": 0},
-                    "stop": {"subtask": ""}, "predict_text_image": {"history": ""}}[fields.pop("template", name)]
+                    "stop": {"subtask": ""}, "predict_text_image": {"history": "", "map_span": "12"}}[fields.pop("template", name)]
         return render(fields.pop("name", name), goal=goal, **{**defaults, **fields})
     lines = [f"Goal category: {goal}"]
     if task == "predict":

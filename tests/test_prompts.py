@@ -31,7 +31,7 @@ from wmnav_plan.vlm.prompts import (
 ROOT = Path(__file__).resolve().parents[1]
 FIELDS = {
     "predict": {"goal", "memory_text"},
-    "predict_text_image": {"goal", "history"},
+    "predict_text_image": {"goal", "history", "map_span"},
     "plan_first": {"goal", "explanation"},
     "plan": {"goal", "previous_subtask", "explanation"},
     "explore_action": {"goal", "subtask", "n_markers"},
@@ -45,7 +45,7 @@ def _sample(name: str, goal: str = "tv_monitor", n_markers: int = 4) -> dict:
     values = {"goal": goal, "memory_text": "The robot has already looked into the kitchen.",
               "history": "Step 1: chose 90 (score 7): an open doorway.", "explanation": "An open doorway.",
               "previous_subtask": "go down the hallway", "subtask": "go through the doorway",
-              "n_markers": n_markers}
+              "n_markers": n_markers, "map_span": "12"}
     return {k: values[k] for k in FIELDS[name]}
 
 
@@ -111,7 +111,7 @@ def test_predict_prompts_describe_the_rubric():
 def test_empty_paragraph_fields_leave_no_gap():
     text = render("predict", goal="sofa", memory_text="")
     assert "\n\n\n" not in text
-    hist = render("predict_text_image", goal="sofa", history="").splitlines()
+    hist = render("predict_text_image", goal="sofa", history="", map_span="12").splitlines()
     k = next(i for i, line in enumerate(hist) if "earlier steps" in line)
     assert hist[k + 1] == ""  # an empty history is a blank line after its header
 

@@ -45,7 +45,7 @@ def stop_request() -> VLMRequest:
 
 
 def predict2_request() -> VLMRequest:
-    prompt = render("predict_text_image", goal="bed", history="Step 1: went towards 90.")
+    prompt = render("predict_text_image", goal="bed", history="Step 1: went towards 90.", map_span="12")
     return VLMRequest("predict", prompt, [image(c) for c in COLOURS], reply_schema("predict"), 500, 0.0)
 
 

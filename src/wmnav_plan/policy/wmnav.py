@@ -3,7 +3,7 @@ subtasks, the two-stage action proposer — each decision executed on the robot.
 
 One `step()`: panorama -> PredictVLM scores six directions -> memory picks a direction (CVM:
 min-fusion and read-back; none: the raw scores; text-image: the scores of a prompt that
-carries the history and the previous image) -> PlanVLM turns the chosen view, the previous
+carries the history and a top-down map of the travelled path, policy.trajectory_map) -> PlanVLM turns the chosen view, the previous
 subtask and the explanation into a new subtask and a goal flag -> with the flag, GoalVLM
 picks the dense-ray marker on the goal and the robot heads for the mean located goal point,
 stopping within d_thres; without it, ReasonVLM picks an exploration marker (0 = turn around).
@@ -33,6 +33,7 @@ from .markers import draw_markers
 from .proposer import ActionProposer, Candidate, ProposerConfig
 from .records import StepRecord, StopReason, summarise_execution
 from .stack import NavStack
+from .trajectory_map import TrajectoryMapConfig, trajectory_map_image
 
 MEMORIES = ("none", "text_image", "cvm")
 
@@ -65,6 +66,8 @@ class WMNavConfig:
     cvm: CVMConfig = field(default_factory=CVMConfig)
     proposer: ProposerConfig = field(default_factory=ProposerConfig)
     navigability: NavigabilityConfig = field(default_factory=NavigabilityConfig)
+    trajectory_map: TrajectoryMapConfig = field(default_factory=TrajectoryMapConfig)
+    """The text-image memory's second image (the travelled path on a top-down map)."""
 
     def __post_init__(self) -> None:
         if self.memory not in MEMORIES:
@@ -104,6 +107,8 @@ class WMNavAgent:
         self.since_turnaround = 0
         self.history: list[str] = []
         self.prev_image: VLMImage | None = None
+        self.trail: list[tuple[int, float, float]] = []
+        """(step number, x, y) of the pose estimate at each text-image memory step."""
         self.approached = False
         """The last goal-stage move reached the free point nearest the located goal."""
         p = stack.pose
@@ -204,9 +209,12 @@ class WMNavAgent:
         images = [_mosaic_image(pano, cfg.mosaic_width)]
         if cfg.memory == "text_image":
             history = "\n".join(self.history[-cfg.history_steps:]) or "This is the first step."
-            if self.prev_image is not None:
-                images.append(self.prev_image)
-            pred = self.vlm.ask(rec, "predict", "predict_text_image", images, goal=self.goal, history=history)
+            pose = self.stack.pose
+            path = [(x, y) for rep in self.stack.reports for _, x, y, _ in rep.executed] + [(pose.x, pose.y)]
+            images.append(trajectory_map_image(self.stack.occupancy, pose, path, self.trail, cfg.trajectory_map))
+            self.trail.append((self.k, pose.x, pose.y))
+            pred = self.vlm.ask(rec, "predict", "predict_text_image", images, goal=self.goal, history=history,
+                                map_span=f"{cfg.trajectory_map.span_m:g}")
         else:
             pred = self.vlm.ask(rec, "predict", "predict", images, goal=self.goal, memory_text="")
         angles = sorted(pred.scores)

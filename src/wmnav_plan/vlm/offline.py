@@ -1,10 +1,12 @@
 """The offline VLM: the embedded default backend. It answers every task from the request
 alone — the images' semantic labels and markers and the prompt's text — with commonsense
 priors computed from the shared ProcTHOR houses (vlm.priors, bench/make_priors.py). It never
-sees a map, a pose, the house or the goal's position.
+sees a map object, a pose, the house or the goal's position (a map picture sent as an image,
+the text-image memory's, is read from its pixels like any image).
 
 Replies are text in each task's JSON shape (they go through the same parser as a real VLM's):
-  predict        {"directions": [{"angle", "score", "explanation"} x 6]}   (vlm.offline_world)
+  predict        {"directions": [{"angle", "score", "explanation"} x 6]}   (vlm.offline_world;
+                 a trajectory map as a later image: vlm.offline_memory)
   plan           {"subtask", "goal_flag"}                                   (vlm.offline_world)
   explore_action {"action", "reason"}, 0 = turn around                      (vlm.offline_actions)
   goal_action    {"action", "reason"}, 0 = the goal is not really there     (vlm.offline_actions)
@@ -31,6 +33,7 @@ from wmnav_plan.interfaces import VLMImage, VLMReply, VLMRequest
 from wmnav_plan.vlm import prompt_reading as pr
 from wmnav_plan.vlm.errors import VLMUnreadableRequest
 from wmnav_plan.vlm.offline_actions import ActionConfig, explore_choice, goal_choice, stop_decision
+from wmnav_plan.vlm.offline_memory import MapReading, MemoryMapConfig, adjust_direction, read_map
 from wmnav_plan.vlm.offline_world import (
     Direction, WorldConfig, object_name, plan_subtask, predict_direction, recent_room_counts,
 )
@@ -77,6 +80,8 @@ class OfflineVLMConfig:
     """Weights of the direction scores and subtasks."""
     actions: ActionConfig = field(default_factory=ActionConfig)
     """Weights of the marker choices and the stop decision."""
+    memory_map: MemoryMapConfig = field(default_factory=MemoryMapConfig)
+    """How a trajectory map given as a later predict image is read and weighed."""
 
     def __post_init__(self) -> None:
         for name in ("false_detection_prob", "missed_detection_prob", "wrong_marker_prob", "malformed_prob"):
@@ -125,15 +130,31 @@ class OfflineVLM:
         image = self._image(request, "predict")
         tiles = split_tiles(image.semantic, rows, cols)
         recent = recent_room_counts(pr.history_entries(request.prompt), self.config.world.history_recent)
+        memory = self._memory_map(request, angles)
         out = []
         for angle, tile in zip(angles, tiles):
             reading = self._detect(self._read(tile, image, goal))
             d: Direction = predict_direction(angle, reading, self.priors, self.config.world, recent)
-            score = d.score
+            score, explanation = d.score, d.explanation
+            if memory is not None and int(angle) in memory.sectors:
+                score, explanation = adjust_direction(score, explanation, memory.sectors[int(angle)],
+                                                      self.config.memory_map)
             if self.config.score_noise_std > 0:
                 score = int(np.clip(round(score + self._rng.normal(0.0, self.config.score_noise_std)), 0, 10))
-            out.append({"angle": int(angle), "score": int(score), "explanation": d.explanation})
+            out.append({"angle": int(angle), "score": int(score), "explanation": explanation})
         return {"directions": out}
+
+    def _memory_map(self, request: VLMRequest, angles: list[int]) -> MapReading | None:
+        """The first later image that reads as a trajectory map (vlm.offline_memory: from its
+        pixels and the prompt's scale only), or None."""
+        for img in request.images[1:]:
+            if img.semantic is not None:  # a camera view, not a map
+                continue
+            reading = read_map(img.rgb, angles, pr.map_span(request.prompt), self.config.memory_map)
+            if reading is not None:
+                return reading
+            log.debug("predict image %r does not read as a trajectory map; ignored", img.caption)
+        return None
 
     def _plan(self, request: VLMRequest, goal: str) -> dict:
         image = self._image(request, "plan")

@@ -7,7 +7,8 @@ templates of the package wmnav_prompts):
   `Previous subtask: ...`; `Current subtask: ...` (explore_action, stop);
 - the text history (predict_text_image): the non-empty lines after a header line that ends
   in ":" and mentions "earlier steps" or "history", up to the next blank line (an empty
-  history leaves the line after the header blank).
+  history leaves the line after the header blank);
+- the scale of a map image (predict_text_image's image 2): "covers S m x S m".
 Room types are recognised in free text by their plain names ("living room", "hallway", ...).
 """
 
@@ -94,6 +95,13 @@ def history_entries(prompt: str) -> list[str]:
                 entries.append(x.strip())
             return [e for e in entries if _clean(e) is not None]
     return []
+
+
+def map_span(prompt: str) -> float | None:
+    """The side of the square a map image covers, metres ("... covers 12 m x 12 m ..."), or
+    None when the prompt gives none."""
+    m = re.search(r"\bcovers\s+(\d+(?:\.\d+)?)\s*m\s*x\s*\d+(?:\.\d+)?\s*m\b", prompt, re.I)
+    return float(m.group(1)) if m else None
 
 
 def rooms_mentioned(text: str) -> list[str]:
