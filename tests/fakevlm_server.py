@@ -352,7 +352,7 @@ class _Handler(http.server.BaseHTTPRequestHandler):
                                                          "retryDelay": "2s"}]}})
             return True
         if fault in ("429", "429_date"):
-            after = fake.retry_after if fault == "429" else email.utils.formatdate(time.time() + 1, usegmt=True)
+            after = fake.retry_after if fault == "429" else email.utils.formatdate(time.time() + 30, usegmt=True)
             self._send_json(429, {"error": {"message": "rate limit exceeded", "type": "rate_limit"}},
                             {"Retry-After": after})
             return True

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import logging
 import math
-import time
 
 import numpy as np
 import pytest
@@ -16,7 +14,6 @@ from wmnav_plan.world_model.cvm import CuriosityValueMap, CVMConfig
 from wmnav_plan.vocabulary import PANORAMA_HEADINGS_DEG
 
 SPEC = CameraSpec(width=160, height=120)
-log = logging.getLogger(__name__)
 
 
 def open_floor_navs(spec: CameraSpec = SPEC, headings=PANORAMA_HEADINGS_DEG):
@@ -185,25 +182,20 @@ def test_off_the_map_and_bad_scores():
     assert snap.values[cvm.to_cell(4.9, 0.0)] == 2.0 and cvm.value_at(4.9, 0.0) == 10.0
 
 
-@pytest.mark.parametrize("w,h", [(320, 240), (640, 480)])
-def test_timing_six_views(w, h):
-    """Logs navigability + CVM update + read for a panorama (a generous bound only)."""
-    spec = CameraSpec(width=w, height=h)
-    views = [make_view(spec, math.radians(a), walls_x=2.5 if a in (30.0, 330.0) else None)
-             for a in PANORAMA_HEADINGS_DEG]
-    cvm = CuriosityValueMap()
+def test_full_panorama_at_both_sizes_updates_and_reads_back():
+    """The 6-view panorama at 320x240 and 640x480 (timed in bench/timing_checks.py): on a
+    fresh map the read-back ranks the views as their scores do, at both sizes alike."""
     pose, scores = Pose2D(0.0, 0.0, 0.0), [3.0, 5.0, 7.0, 2.0, 4.0, 6.0]
-    cvm.update(cvm.areas([compute_navigability(v) for v in views], pose), scores)  # warm caches
-    n, t_nav, t_cvm = 5, 0.0, 0.0
-    for _ in range(n):
-        t0 = time.perf_counter()
-        navs = [compute_navigability(v) for v in views]
-        t1 = time.perf_counter()
-        areas = cvm.areas(navs, pose)
+    reads = []
+    for w, h in ((320, 240), (640, 480)):
+        spec = CameraSpec(width=w, height=h)
+        views = [make_view(spec, math.radians(a), walls_x=2.5 if a in (30.0, 330.0) else None)
+                 for a in PANORAMA_HEADINGS_DEG]
+        cvm = CuriosityValueMap()
+        areas = cvm.areas([compute_navigability(v) for v in views], pose)
         cvm.update(areas, scores)
-        cvm.read(areas)
-        t_cvm += time.perf_counter() - t1
-        t_nav += t1 - t0
-    log.info("panorama %dx%d: navigability %.1f ms, CVM areas+update+read %.1f ms (6 views)",
-             w, h, t_nav / n * 1e3, t_cvm / n * 1e3)
-    assert (t_nav + t_cvm) / n < 1.0
+        reads.append(np.asarray(cvm.read(areas), dtype=float))
+    for r in reads:
+        assert np.all((r > min(scores)) & (r < max(scores)))  # neighbours' shared areas are averaged
+        assert np.array_equal(np.argsort(r), np.argsort(scores))
+    assert np.allclose(reads[0], reads[1], atol=0.05)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from collections import defaultdict
 
 import numpy as np
@@ -27,16 +26,6 @@ def _n_rooms(seed: int) -> int:
 @pytest.fixture(scope="module")
 def houses() -> list[House]:
     return [generate_house(s, GeneratorConfig(n_rooms=_n_rooms(s))) for s in SEEDS]
-
-
-@pytest.fixture(scope="module")
-def timings() -> list[float]:
-    out = []
-    for s in range(100, 112):
-        t = time.perf_counter()
-        generate_house(s, GeneratorConfig(n_rooms=1 + s % 12))
-        out.append(time.perf_counter() - t)
-    return out
 
 
 def _front(o) -> np.ndarray:
@@ -336,7 +325,3 @@ def test_wider_doors_are_honoured():
     assert all(d.width == pytest.approx(1.2) for d in h.doors)
     check_connectivity(h)
 
-
-def test_generation_is_fast(timings):
-    # Aim: < 0.3 s median on this machine; generous bound against a busy machine.
-    assert float(np.median(timings)) < 1.0

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import logging
 import math
-import time
 
 import numpy as np
 import pytest
@@ -15,7 +13,6 @@ from wmnav_plan.perception.navigability import (NavigabilityConfig, compute_navi
                                                 in_image)
 
 SPEC = CameraSpec(width=320, height=240)
-log = logging.getLogger(__name__)
 
 
 def cast(spec: CameraSpec, yaw_offset: float = 0.0, walls_x: float | None = None,
@@ -180,15 +177,12 @@ def test_bad_inputs_raise():
 
 
 @pytest.mark.parametrize("w,h", [(320, 240), (640, 480)])
-def test_timing_per_view(w, h):
-    """Logs the time per view (not a benchmark: a generous bound only)."""
+def test_both_camera_sizes_see_the_same_geometry(w, h):
+    """A wall at 3 m and a box at 1.2 m, at the sizes the stack runs (timed in
+    bench/timing_checks.py): the same free distances as the reference camera's."""
     spec = CameraSpec(width=w, height=h)
-    view = make_view(spec, walls_x=3.0, boxes=((1.2, 0.4, 1.6, 0.9, 0.6),))
-    compute_navigability(view)  # warm the geometry cache
-    n = 20
-    t0 = time.perf_counter()
-    for _ in range(n):
-        compute_navigability(view)
-    dt = (time.perf_counter() - t0) / n
-    log.info("navigability %dx%d: %.2f ms per view", w, h, dt * 1e3)
-    assert dt < 0.2
+    nav = compute_navigability(make_view(spec, walls_x=3.0, boxes=((1.2, 0.4, 1.6, 0.9, 0.6),)))
+    np.testing.assert_allclose(nav.free_distance(0.0), 3.0, atol=0.03)
+    phi = math.atan2(0.65, 1.2)  # towards the box's middle
+    np.testing.assert_allclose(nav.free_distance(phi), 1.2 / math.cos(phi), atol=0.04)
+    assert nav.floor.shape == (h, w)

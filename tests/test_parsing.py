@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import random
-import time
 from pathlib import Path
 
 import pytest
@@ -166,13 +165,11 @@ def test_fuzz_never_raises_and_values_stay_valid():
               lambda: _soup(rng), lambda: _cut_json(rng),
               lambda: rng.choice("{[") * rng.randrange(1, 3000) + rng.choice(["", "]", "}", '"a"'])]
     stats = ParseStats()
-    start = time.perf_counter()
     for i in range(1500):
         text = makers[i % len(makers)]()
         task = TASKS[i % len(TASKS)]
         n = rng.choice([None, 0, 1, 4, 8])
         _check_value(task, parse_reply(task, text, n_markers=n, stats=stats), n)
-    assert time.perf_counter() - start < 10.0
     assert stats.total() == 1500
     assert all(stats.total(status=s) > 0 for s in ("tolerant", "fallback"))
 
@@ -181,12 +178,10 @@ def test_fuzz_never_raises_and_values_stay_valid():
     "{" * 100_000, "[" * 100_000, '{"a": [' * 20_000, '{"reason": "' + "x" * 1_000_000, "7" * 1_000_000,
     '"' * 200_000, "Marker 3 " * 100_000, '{"angle": 30, ' * 20_000, "\x00" * 500_000,
 ], ids=["braces", "brackets", "nested", "long string", "long number", "quotes", "repeated prose", "keys", "nul"])
-def test_huge_replies_are_handled_quickly(text):
+def test_huge_replies_are_handled(text):
+    """Each is parsed to a valid value (how fast: bench/timing_checks.py)."""
     for task in TASKS:
-        start = time.perf_counter()
-        out = parse_reply(task, text, n_markers=4)
-        assert time.perf_counter() - start < 1.0
-        _check_value(task, out, 4)
+        _check_value(task, parse_reply(task, text, n_markers=4), 4)
 
 
 def test_stats_count_merge_and_export():

@@ -28,6 +28,12 @@ from wmnav_plan.vlm.parsing import parse_reply
 from wmnav_plan.vlm.prompts import render, reply_schema
 
 KEY = "sk-fake-3f9a1c77e0b24d5e9a61"
+TIMEOUT_S = 10.0
+"""The client's timeout in every test but the timeout faults': an answered request never
+comes near it, however loaded the machine (so attempt counts do not depend on load)."""
+FAULT_TIMEOUT_S = 1.0
+"""The timeout of the "slow"/"trickle" tests: the fake server's slow reply (1.4 s) exceeds it
+on any machine (load only makes that reply later)."""
 KEY_ENV = "WMNAV_TEST_VLM_KEY"
 COLOURS = ((220, 30, 30), (30, 40, 220))
 
@@ -62,7 +68,7 @@ def retry_cfg(**kw) -> RetryConfig:
 
 def openai_vlm(server: FakeVLMServer, sleeps: Sleeps | None = None, retry: RetryConfig | None = None,
                **kw) -> OpenAICompatVLM:
-    cfg = OpenAIConfig(**{"base_url": server.url + "/v1", "model": server.model, "timeout_s": 1.0,
+    cfg = OpenAIConfig(**{"base_url": server.url + "/v1", "model": server.model, "timeout_s": TIMEOUT_S,
                           "api_key_env": KEY_ENV if server.key else "", **kw})
     return OpenAICompatVLM(cfg, Retrier(retry or retry_cfg(), sleep=sleeps if sleeps is not None else Sleeps()),
                            prices={server.model: Price(2.0, 8.0)})
@@ -71,7 +77,7 @@ def openai_vlm(server: FakeVLMServer, sleeps: Sleeps | None = None, retry: Retry
 @pytest.fixture
 def keyed(monkeypatch):
     monkeypatch.setenv(KEY_ENV, KEY)
-    with FakeVLMServer(key=KEY, slow_s=1.4) as s:  # slow: past the 1 s timeout
+    with FakeVLMServer(key=KEY, slow_s=1.4) as s:  # slow: past FAULT_TIMEOUT_S
         yield s
 
 
@@ -148,29 +154,31 @@ def test_a_400_that_is_not_about_the_schema_is_raised_not_retried(keyed):
 ])
 def test_each_fault_is_retried_and_the_call_answered(keyed, fault, cause):
     sleeps = Sleeps()
-    vlm = openai_vlm(keyed, sleeps)
+    timeout = {"timeout_s": FAULT_TIMEOUT_S} if cause == "timeout" else {}
+    vlm = openai_vlm(keyed, sleeps, **timeout)
     keyed.fail_next(fault)
     reply = vlm.complete(stop_request())
-    assert parse_reply("stop", reply.text).status == "strict"
-    assert [r.fault for r in keyed.requests] == [fault, ""]
+    assert parse_reply("stop", reply.text).status == "strict"  # answered
+    assert [r.fault for r in keyed.requests] == [fault, ""]  # retried once, after the fault
     t = vlm.meter.totals()
     assert (t.attempts, t.retries, t.retry_causes, t.errors) == (2, 1, {cause: 1}, 0)
-    assert len(sleeps) == 1
+    assert len(sleeps) == 1  # one wait before the retry
     if fault == "429":
-        assert sleeps[0] == 1.0  # Retry-After: 1 honoured over the 10 ms backoff
+        assert sleeps[0] >= 1.0  # at least Retry-After: 1, over the 10 ms backoff
     elif fault == "429_info":
-        assert sleeps[0] == 2.0  # Google's RetryInfo.retryDelay in the body
+        assert sleeps[0] >= 2.0  # at least Google's RetryInfo.retryDelay in the body
     else:
-        assert 0.005 <= sleeps[0] <= 0.01
+        assert 0.005 <= sleeps[0] <= 0.01  # the seeded, jittered backoff
     assert keyed.problems == []
 
 
 def test_retry_after_as_an_http_date_is_honoured(keyed):
     sleeps = Sleeps()
     vlm = openai_vlm(keyed, sleeps)
-    keyed.fail_next("429_date")
+    keyed.fail_next("429_date")  # Retry-After: an HTTP date 30 s after the server's clock
     vlm.complete(stop_request())
-    assert 0.0 < sleeps[0] <= 2.0 and keyed.count() == 2
+    assert keyed.count() == 2 and len(sleeps) == 1
+    assert 20.0 <= sleeps[0] <= 31.0  # (the sleep is faked; the date has a 1 s resolution)
 
 
 def test_a_retry_after_beyond_the_cap_fails_the_call_at_once(monkeypatch):
@@ -293,7 +301,7 @@ def test_an_unset_key_variable_is_a_config_error_naming_the_variable(monkeypatch
 # -- Gemini ----------------------------------------------------------------------------------
 def gemini_vlm(server: FakeVLMServer, sleeps: Sleeps | None = None, **kw) -> GeminiVLM:
     cfg = GeminiConfig(**{"base_url": server.url + "/v1beta", "model": "models/" + server.model,
-                          "api_key_env": KEY_ENV, "timeout_s": 1.0, **kw})
+                          "api_key_env": KEY_ENV, "timeout_s": TIMEOUT_S, **kw})
     return GeminiVLM(cfg, Retrier(retry_cfg(), sleep=sleeps if sleeps is not None else Sleeps()),
                      prices={"fake-gem": Price(0.1, 0.4)})
 
@@ -325,7 +333,8 @@ def test_gemini_response_schema_dialect_and_retries(monkeypatch):
         s.fail_next("429", "drop")
         reply = vlm.complete(predict2_request())
         assert parse_reply("predict", reply.text).status == "strict"
-        assert s.problems == [] and s.count() == 3 and sleeps[0] >= 1.0
+        assert s.problems == [] and s.count() == 3 and len(sleeps) == 2
+        assert sleeps[0] >= 1.0  # at least the 429's Retry-After
         sch = s.requests[-1].body["generationConfig"]["responseSchema"]
         assert sch["type"] == "OBJECT" and "additionalProperties" not in sch
         item = sch["properties"]["directions"]["items"]

@@ -27,6 +27,8 @@ SCHEDULE = {0: "503", 2: "429", 4: "slow", 6: "truncated", 8: "drop", 10: "malfo
 of its 3 attempts (500 x3); call 7's reply is prose; call 8 gets a 401 that echoes the key."""
 RETRIED = {"http_503": 1, "http_429": 1, "timeout": 1, "connection": 2, "bad_response": 1, "http_500": 2}
 FAILED = {"http_500": 1, "http_401": 1}
+# The client's 4 s timeout: the slow fault (6 s) always passes it, an answered request never
+# comes near it however loaded the machine (a timeout there would shift every later index).
 RUN_ARGS = ["--size", "160x120", "--steps", "4", "--rooms", "3", "--vlm", "openai"]
 
 
@@ -36,7 +38,7 @@ def config(path: Path, url: str, mode: str) -> Path:
 base_url = "{url}/v1"
 model = "fake-vl"
 api_key_env = "{KEY_ENV}"
-timeout_s = 2.0
+timeout_s = 4.0
 
 [retry]
 max_attempts = 3
@@ -75,7 +77,7 @@ def no_key_anywhere(root: Path, *texts: str) -> list[str]:
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     root = tmp_path_factory.mktemp("e2e")
-    with pytest.MonkeyPatch.context() as mp, FakeVLMServer(key=KEY, slow_s=2.5, retry_after="1") as server:
+    with pytest.MonkeyPatch.context() as mp, FakeVLMServer(key=KEY, slow_s=6.0, retry_after="1") as server:
         mp.setenv(KEY_ENV, KEY)
         server.schedule = dict(SCHEDULE)
         toml = config(root / "record.toml", server.url, "record")
@@ -160,7 +162,7 @@ def test_a_gemini_episode_runs_on_the_rest_shape(tmp_path, monkeypatch):
     with FakeVLMServer(key=KEY, model="gemini-2.0-flash") as server:
         server.schedule = {1: "503", 3: "truncated"}
         toml = tmp_path / "g.toml"
-        toml.write_text(f'[gemini]\nbase_url = "{server.url}/v1beta"\napi_key_env = "{KEY_ENV}"\ntimeout_s = 2.0\n'
+        toml.write_text(f'[gemini]\nbase_url = "{server.url}/v1beta"\napi_key_env = "{KEY_ENV}"\ntimeout_s = 10.0\n'
                         '[retry]\nbase_delay_s = 0.01\n[prices."gemini-2.0-flash"]\nusd_per_mtok_in = 0.1\n'
                         'usd_per_mtok_out = 0.4\n')
         vlm = build_vlm("gemini", toml)
