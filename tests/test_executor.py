@@ -29,7 +29,7 @@ class KinematicRobot:
     camera = SMALL
 
     def __init__(self, pose: Pose2D, *, frozen: bool = False, contact_at: float | None = None,
-                 fix_rate: float = 1.0) -> None:
+                 fix_rate: float = 1.0, speed_scale: float = 1.0) -> None:
         self.spec = RobotSpec()
         self.pose = pose
         self.t = 0.0
@@ -38,11 +38,13 @@ class KinematicRobot:
         self.fix_rate = fix_rate
         self._next_fix = 0.0
         self.travelled = 0.0
+        self.speed_scale = speed_scale
 
     def step(self, cmd: VelocityCommand) -> StepResult:
         dt = self.spec.control_dt
         v = float(np.clip(cmd.v, -self.spec.v_max, self.spec.v_max))
         w = float(np.clip(cmd.omega, -self.spec.omega_max, self.spec.omega_max))
+        v, w = v * self.speed_scale, w * self.speed_scale
         if self.frozen:
             v = w = 0.0
         p = self.pose
@@ -144,6 +146,93 @@ def test_mpc_solver_failure_is_reported_not_raised(monkeypatch):
     rep = ex.execute(PolarAction(1.5, 0.0))
     assert not rep.reached and rep.reason == "solver_failure"
     assert rep.fallbacks.get("mpc_ipopt", 0) >= 1
+
+
+def test_a_slow_robot_times_out_and_stops():
+    """Tracking is given timeout_factor x the trajectory's duration + a margin; a robot that
+    moves at a fifth of the commanded speed (so it is not stuck) runs out of it."""
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0), speed_scale=0.2)
+    ex = make(robot, open_map(), timeout_factor=1.0, timeout_margin_s=0.5)
+    rep = ex.execute(PolarAction(2.0, 0.0))
+    assert not rep.reached and rep.reason == "timeout"
+    assert rep.replans == 0 and len(rep.planned_paths) == 1  # a timeout is not retried
+    assert 0.1 < robot.pose.x < 1.5  # it moved, but not all the way
+    assert rep.commands[-1] == (0.0, 0.0)  # stopped
+
+
+def test_a_start_deep_in_an_obstacle_is_start_blocked_after_every_replan():
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
+    ex = make(robot, open_map([(-1.0, -1.0, 1.0, 1.0)]), max_replans=2)  # the robot stands in a 2 m block
+    rep = ex.execute(PolarAction(3.0, 0.0))
+    assert not rep.reached and rep.reason == "start_blocked"
+    assert rep.replans == 2 and len(rep.ompl_ms) == 3 and rep.planned_paths == []
+    assert rep.detail.count("start_invalid") == 3
+    assert rep.detail.count("capture failed") >= 2  # it looked again before each replan
+    assert (robot.pose.x, robot.pose.y) == (0.0, 0.0) and robot.travelled == 0.0
+
+
+def test_unknown_cells_block_planning_only_when_unknown_is_not_free():
+    """An unknown strip across the straight line: driven through by default, planned around
+    with unknown_is_free=False; a goal outside the map is padded as free or as blocked."""
+    occ = open_map()
+    res = occ.resolution
+    state = np.zeros(occ.shape, dtype=np.int8)
+    state[int(3.5 / res):int(6.5 / res), int(6.0 / res):int(6.4 / res)] = -1  # x 1.0-1.4, y -1.5..1.5
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
+    through = make(robot, OccupancyMap.from_layout(state, (-5.0, -5.0))).execute(PolarAction(2.5, 0.0))
+    assert through.reached and np.max(np.abs(through.planned_paths[0][:, 1])) < 0.05
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
+    ex = make(robot, OccupancyMap.from_layout(state, (-5.0, -5.0)), unknown_is_free=False)
+    around = ex.execute(PolarAction(2.5, 0.0))
+    assert around.reached, around.detail
+    assert np.max(np.abs(around.planned_paths[0][:, 1])) > 1.5  # round the strip's end
+    outside = (7.0, 0.0)  # beyond the 10 x 10 m map
+    blocked_pad = ex.grid(extra=outside)
+    assert not blocked_pad.is_valid(*outside)
+    free_pad = make(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), open_map()).grid(extra=outside)
+    assert free_pad.is_valid(*outside)
+    assert blocked_pad.blocked.shape == free_pad.blocked.shape
+
+
+class SeeingRobot(KinematicRobot):
+    """A kinematic robot with a depth camera that ray-casts a scene (tests/test_occupancy.py)."""
+
+    def __init__(self, pose: Pose2D, scene) -> None:
+        super().__init__(pose)
+        self.scene = scene
+        self.captures = 0
+
+    def capture(self, yaw_offset: float = 0.0):
+        from test_occupancy import view_of
+
+        self.captures += 1
+        return view_of(self.scene, SMALL, self.pose, yaw_offset)
+
+
+def test_look_ahead_sees_an_unmapped_box_and_replans_around_it():
+    """The map says all is free; a box stands on the straight line. With the look-ahead on,
+    the forward view marks it, the rest of the path is found blocked, and the replan goes
+    round it (the robot never enters the box)."""
+    from test_occupancy import Scene
+
+    box = (1.8, -0.4, 2.2, 0.4, 1.0)
+    robot = SeeingRobot(Pose2D(0.0, 0.0, 0.0), Scene(room=None, boxes=[box]))
+    ekf = PoseEKF()
+    ekf.reset(robot.pose, 0.01, 0.01)
+    occ = OccupancyMap.from_layout(np.zeros((200, 200), dtype=np.int8), (-5.0, -5.0), OccupancyConfig(stride=1))
+    ex = OptimisingExecutor(Driver(robot, ekf), occ, ExecutorConfig(recheck_s=0.5))
+    rep = ex.execute(PolarAction(3.5, 0.0))
+    assert rep.reached, (rep.reason, rep.detail)
+    assert robot.captures >= 2 and rep.replans >= 1 and len(rep.planned_paths) >= 2
+    assert np.max(np.abs(rep.planned_paths[0][:, 1])) < 0.05  # first straight through the box
+    last = rep.planned_paths[-1]
+    inside = (last[:, 0] > box[0]) & (last[:, 0] < box[2]) & (last[:, 1] > box[1]) & (last[:, 1] < box[3])
+    assert not inside.any()
+    xs = np.array([e[1] for e in rep.executed])
+    ys = np.array([e[2] for e in rep.executed])
+    assert not np.any((xs > box[0] - 0.1) & (xs < box[2] + 0.1) & (np.abs(ys) < box[3] + 0.1))
+    front = [occ.state[occ.to_cell(x, 0.0)] for x in np.arange(1.7, 2.0, occ.resolution)]
+    assert 1 in front  # the box's front face is on the map now
 
 
 # -- pybullet ----------------------------------------------------------------------------
