@@ -296,7 +296,10 @@ def run_local(jobs: list[EpisodeJob], workers: int) -> Iterator[dict[str, Any]]:
             for k in list(busy):
                 if conns[k] in ready:
                     with shielded():
-                        status, value = conns[k].recv()
+                        try:
+                            status, value = conns[k].recv()
+                        except EOFError:  # it died: its end of the pipe closed before it sent a row
+                            raise _crashed(procs[k], k, busy[k]) from None
                         if status != "ok":
                             raise RuntimeError(value)
                         del busy[k]
@@ -305,8 +308,7 @@ def run_local(jobs: list[EpisodeJob], workers: int) -> Iterator[dict[str, Any]]:
                             conns[k].send(busy[k])
                         yield value
                 elif procs[k].sentinel in ready:
-                    raise WorkerCrashed(f"worker {k} died (exit code {procs[k].exitcode}) while running "
-                                        f"episode {busy[k].episode.episode_id}")
+                    raise _crashed(procs[k], k, busy[k])
         for c in conns:
             c.send(None)
         for p in procs:
@@ -319,6 +321,12 @@ def run_local(jobs: list[EpisodeJob], workers: int) -> Iterator[dict[str, Any]]:
             p.join(timeout=5)
         for c in conns:
             c.close()
+
+
+def _crashed(proc, k: int, job: EpisodeJob) -> WorkerCrashed:
+    proc.join(timeout=5)  # reap it, so that its exit code is known
+    return WorkerCrashed(f"worker {k} died (exit code {proc.exitcode}) while running episode "
+                         f"{job.episode.episode_id}")
 
 
 def connect_ray(address: str, timeout_s: float = 5.0) -> str:
