@@ -58,9 +58,26 @@ def _check_result(r: StepResult) -> None:
     assert r.pose_fix is None or (isinstance(r.pose_fix, PoseFix) and isinstance(r.pose_fix.pose, Pose2D))
 
 
-def test_implements_robot_protocol(env):
-    assert isinstance(env, Robot)
-    assert isinstance(env.spec, RobotSpec) and env.camera == SMALL
+def test_commands_move_the_robot_as_the_stack_expects(env):
+    """Commanded through the Robot protocol: a forward command drives along the heading (the
+    odometry agrees with the ground truth), a turn command turns in place."""
+    assert isinstance(env, Robot) and isinstance(env.spec, RobotSpec) and env.camera == SMALL
+    env.reset(demo_house(), seed=3)
+    s = env.ground_truth_pose()
+    odo = sum(env.step(VelocityCommand(0.3, 0.0)).odometry.delta[0] for _ in range(20))  # 2 s
+    p = env.ground_truth_pose()
+    ahead = (p.x - s.x) * math.cos(s.yaw) + (p.y - s.y) * math.sin(s.yaw)
+    aside = -(p.x - s.x) * math.sin(s.yaw) + (p.y - s.y) * math.cos(s.yaw)
+    accel = 0.3 / env.spec.accel_max  # time to reach 0.3 m/s
+    assert ahead == pytest.approx(0.3 * (2.0 - accel / 2), abs=0.05) and abs(aside) < 0.01
+    assert abs(math.remainder(p.yaw - s.yaw, math.tau)) < 0.01
+    assert odo == pytest.approx(ahead, abs=0.03)
+    assert env.contact_count == 0
+    for _ in range(20):
+        env.step(VelocityCommand(0.0, 0.5))
+    q = env.ground_truth_pose()
+    assert 0.8 < math.remainder(q.yaw - p.yaw, math.tau) < 1.0  # counter-clockwise, rate-limited start
+    assert math.hypot(q.x - p.x, q.y - p.y) < 0.1  # only the forward speed's ramp down
 
 
 def test_reset_contract(env):

@@ -15,16 +15,16 @@ import pytest
 from wmnav_plan.interfaces import VLM, CameraView, Marker, Panorama, SemanticLabel, VLMImage, VLMRequest
 from wmnav_plan.viz.mosaic import panorama_mosaic, semantic_mosaic
 from wmnav_plan.vlm.errors import VLMError
-from wmnav_plan.vlm.offline import OfflineVLM, OfflineVLMConfig, estimate_tokens_in
+from wmnav_plan.vlm.offline import OfflineVLM, OfflineVLMConfig
+from wmnav_plan.vlm.parsing import parse_reply
 from wmnav_plan.vlm.priors import GOAL_CATEGORIES, load_priors
+from wmnav_plan.vlm.prompts import render
 from wmnav_plan.vlm.prompt_reading import history_entries, previous_subtask
 from wmnav_plan.vlm.offline_world import seen_rooms
 from wmnav_plan.vlm.scene_reading import read_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 VLM_DIR = ROOT / "src" / "wmnav_plan" / "vlm"
-HAS_PARSER = importlib.util.find_spec("wmnav_plan.vlm.parsing") is not None
-HAS_PROMPTS = importlib.util.find_spec("wmnav_plan.vlm.prompts") is not None
 
 # label ids of the crafted scenes
 BG, F_BED, F_KIT, W_BED, W_KIT, BED, DRESSER, FRIDGE, F_LIV, W_LIV, COUNTER, TV = range(12)
@@ -92,19 +92,12 @@ def image(sem: np.ndarray, markers: tuple[Marker, ...] = ()) -> VLMImage:
 
 
 def prompt(task: str, goal: str = "bed", **fields) -> str:
-    """A rendered template when wmnav_plan.vlm.prompts exists, else the contract's lines."""
-    if HAS_PROMPTS:
-        from wmnav_plan.vlm.prompts import render
-        name = {"predict": "predict", "plan": "plan"}.get(task, task)
-        defaults = {"predict": {"memory_text": ""}, "plan": {"explanation": "", "previous_subtask": ""},
-                    "explore_action": {"subtask": "", "n_markers": 0}, "goal_action": {"n_markers": 0},
-                    "stop": {"subtask": ""}, "predict_text_image": {"history": "", "map_span": "12"}}[fields.pop("template", name)]
-        return render(fields.pop("name", name), goal=goal, **{**defaults, **fields})
-    lines = [f"Goal category: {goal}"]
-    if task == "predict":
-        lines.append("Layout: 2x3 mosaic, angles 30 90 150 210 270 330 (row-major)")
-    lines += [f"{k}: {v}" for k, v in fields.items()]
-    return "\n".join(lines) + "\n"
+    """A rendered template of the task (wmnav_plan.vlm.prompts), the text a VLM receives."""
+    name = {"predict": "predict", "plan": "plan"}.get(task, task)
+    defaults = {"predict": {"memory_text": ""}, "plan": {"explanation": "", "previous_subtask": ""},
+                "explore_action": {"subtask": "", "n_markers": 0}, "goal_action": {"n_markers": 0},
+                "stop": {"subtask": ""}, "predict_text_image": {"history": "", "map_span": "12"}}[fields.pop("template", name)]
+    return render(fields.pop("name", name), goal=goal, **{**defaults, **fields})
 
 
 def ask(vlm: OfflineVLM, task: str, img: VLMImage, goal: str = "bed", **fields) -> dict:
@@ -218,10 +211,7 @@ def test_predict_history_lowers_recently_explored_rooms():
         "Step 2: went towards 30 degrees (score 3): I see a kitchen floor and a doorway to a bedroom; sofas are "
         "unlikely in bedrooms.",
         "Step 3: went towards 330 degrees (score 2): I see a kitchen floor and a counter."])
-    if HAS_PROMPTS:
-        text = prompt("predict", "sofa", name="predict_text_image", template="predict_text_image", history=history)
-    else:
-        text = prompt("predict", "sofa") + "What happened at the earlier steps:\n" + history + "\n\nEnd.\n"
+    text = prompt("predict", "sofa", name="predict_text_image", template="predict_text_image", history=history)
     assert len(history_entries(text)) == 3
     after = scores(json.loads(vlm.complete(VLMRequest("predict", text, [image(mosaic(tiles))])).text))
     for a in (30, 150, 270):  # kitchen tiles: named as seen in all three entries
@@ -349,12 +339,14 @@ def test_replies_are_strict_json_of_the_documented_shape():
         reply = vlm.complete(req)
         assert well_formed(req.task, reply.text), (req.task, reply.text)
         assert reply.model == "offline" and reply.latency_s > 0
-        assert reply.tokens_in == estimate_tokens_in(req) > 258
+        # the documented estimate, counted here: 4 characters a token, 258 tokens an image
+        assert reply.tokens_in == -(-len(req.prompt) // 4) + 258 * len(req.images)
         assert reply.tokens_out == -(-len(reply.text) // 4)
-        if HAS_PARSER:
-            from wmnav_plan.vlm.parsing import parse_reply
-            n = len(req.images[0].markers) or None
-            assert parse_reply(req.task, reply.text, n_markers=n).status == "strict"
+        n = len(req.images[0].markers) or None
+        assert parse_reply(req.task, reply.text, n_markers=n).status == "strict"
+    req = _requests()[1]
+    longer = vlm.complete(VLMRequest(req.task, req.prompt + "x" * 40, req.images * 2))
+    assert longer.tokens_in == vlm.complete(req).tokens_in + 10 + 258
 
 
 def test_unknown_task_and_unreadable_requests_raise():
@@ -420,10 +412,8 @@ def test_wrong_marker_and_malformed_rates_match_the_config():
         if not ok:
             kinds.add("fence" if "```" in text else "quote" if text.startswith("{'") else
                       "cut" if text.startswith("{") else "prose")
-        if HAS_PARSER:
-            from wmnav_plan.vlm.parsing import parse_reply
-            status = parse_reply(r.task, text, n_markers=len(r.images[0].markers) or None).status
-            assert (status == "strict") == ok, (text, status)
+        status = parse_reply(r.task, text, n_markers=len(r.images[0].markers) or None).status
+        assert (status == "strict") == ok, (text, status)
     assert _rate(broken, n, 0.3)
     assert kinds == {"fence", "quote", "cut", "prose"}
 

@@ -178,8 +178,8 @@ def test_reply_schema_copies():
         reply_schema("describe")
 
 
-def test_jsonschema_agrees_on_the_examples_when_installed():
-    jsonschema = pytest.importorskip("jsonschema")
+def test_jsonschema_agrees_on_the_examples():
+    import jsonschema  # the test extra's: an independent validator of our schemas
     for name in FIELDS:
         task = TEMPLATE_TASK[name]
         example = _example_reply(render(name, **_sample(name)))

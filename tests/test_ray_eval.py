@@ -9,10 +9,10 @@ import sys
 from pathlib import Path
 
 import pytest
+import ray  # the test extra's (and the "ray" extra's)
 
 from wmnav_plan.cli.main import main
 
-ray = pytest.importorskip("ray")
 pytestmark = pytest.mark.slow
 SMALL = ["--size", "128x96", "--steps", "2"]
 """Tiny episodes, the default (optimising) executor: its RRTConnect runs every attempt
