@@ -223,6 +223,65 @@ def test_uninitialised_use_is_an_error_or_starts_from_a_fix():
         ekf.update(PoseFix(Pose2D(0.0, 0.0, 0.0), 0.0, 0.1))
 
 
+def test_reset_takes_the_config_stds_by_default_and_checks_each():
+    cfg = EKFConfig(initial_std_xy=0.2, initial_std_yaw=0.1)
+    ekf = PoseEKF(cfg)
+    assert not ekf.initialised and ekf.last_mahalanobis2 is None
+    ekf.reset(Pose2D(1.0, 2.0, 7.0))  # yaw wrapped
+    assert ekf.initialised and ekf.pose.yaw == pytest.approx(wrap_angle(7.0))
+    np.testing.assert_allclose(ekf.covariance, np.diag([0.04, 0.04, 0.01]))
+    ekf.reset(Pose2D(0.0, 0.0, 0.0), std_xy=0.3)  # only the one given
+    np.testing.assert_allclose(np.diag(ekf.covariance), [0.09, 0.09, 0.01])
+    ekf.reset(Pose2D(0.0, 0.0, 0.0), std_yaw=0.5)
+    np.testing.assert_allclose(np.diag(ekf.covariance), [0.04, 0.04, 0.25])
+    for bad in ((0.0, 0.1), (0.1, 0.0), (-0.1, 0.1)):
+        with pytest.raises(ValueError, match="positive stds"):
+            ekf.reset(Pose2D(0.0, 0.0, 0.0), *bad)
+    with pytest.raises(RuntimeError, match="not initialised"):
+        _ = PoseEKF().pose
+
+
+def test_odometry_checks_allow_a_zero_period_only():
+    ekf = PoseEKF()
+    ekf.reset(Pose2D(0.0, 0.0, 0.0), 0.1, 0.1)
+    before = ekf.covariance
+    ekf.predict(Odometry(0.0, (0.0, 0.0, 0.0), 0.0, 0.0))  # a zero period changes nothing
+    np.testing.assert_allclose(ekf.covariance, before)
+    for bad in (Odometry(-0.1, (0.0, 0.0, 0.0), 0.0, 0.0), Odometry(0.1, (math.nan, 0.0, 0.0), 0.0, 0.0),
+                Odometry(math.inf, (0.0, 0.0, 0.0), 0.0, 0.0)):
+        with pytest.raises(ValueError, match="invalid odometry"):
+            ekf.predict(bad)
+
+
+def test_a_first_fix_starts_the_filter_with_its_own_stds_and_counts():
+    ekf = PoseEKF()
+    assert ekf.update(PoseFix(Pose2D(1.0, -1.0, 0.2), 0.3, 0.2)) is True
+    assert ekf.n_accepted == 1 and (ekf.n_rejected, ekf.n_reinitialised) == (0, 0)
+    np.testing.assert_allclose(ekf.covariance, np.diag([0.09, 0.09, 0.04]))
+    assert ekf.update(PoseFix(Pose2D(1.01, -1.0, 0.2), 0.3, 0.2)) is True
+    assert ekf.n_accepted == 2 and ekf.last_mahalanobis2 is not None and ekf.last_mahalanobis2 < 1.0
+    for bad in ((0.1, 0.0), (0.0, 0.1)):
+        with pytest.raises(ValueError, match="positive stds"):
+            ekf.update(PoseFix(Pose2D(0.0, 0.0, 0.0), *bad))
+
+
+def test_reinitialising_needs_consecutive_rejections_and_takes_the_fix_stds():
+    ekf = PoseEKF(EKFConfig(reinit_after_rejections=3))
+    ekf.reset(Pose2D(0.0, 0.0, 0.0), 0.05, 0.05)
+    far = PoseFix(Pose2D(3.0, 1.0, 0.5), 0.2, 0.1)
+    near = PoseFix(Pose2D(0.0, 0.0, 0.0), 0.05, 0.05)
+    assert [ekf.update(f) for f in (far, far, near, far, far)] == [False, False, True, False, False]
+    assert ekf.n_reinitialised == 0 and ekf.n_rejected == 4  # an accepted fix restarts the count
+    assert ekf.update(far) is True and ekf.n_reinitialised == 1
+    assert (ekf.pose.x, ekf.pose.y, ekf.pose.yaw) == pytest.approx((3.0, 1.0, 0.5))
+    np.testing.assert_allclose(ekf.covariance, np.diag([0.04, 0.04, 0.01]))
+    back = PoseFix(Pose2D(0.0, 0.0, 0.0), 0.2, 0.1)
+    assert [ekf.update(back) for _ in range(3)] == [False, False, True] and ekf.n_reinitialised == 2
+    ungated = PoseEKF(EKFConfig(gate_chi2=None))
+    ungated.reset(Pose2D(0.0, 0.0, 0.0), 0.05, 0.05)
+    assert ungated.update(far) is True and ungated.n_rejected == 0
+
+
 if __name__ == "__main__" and "--regen" in sys.argv:
     ekf_, est_, covs_, _ = run_filter(make_run())
     GOLDEN.write_text(json.dumps(golden_record(est_, covs_, ekf_), indent=1) + "\n")

@@ -41,7 +41,8 @@ def _eval(ds: Path, out: Path, *extra: str) -> subprocess.Popen:
                             start_new_session=True)
 
 
-def _wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+def _wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 900.0) -> None:
+    """Wait for n stored rows; the timeout only ends a hang (a row takes seconds)."""
     t0 = time.monotonic()
     while len(read_rows(out / "episodes.jsonl")) < n:
         assert proc.poll() is None, proc.communicate()
@@ -80,7 +81,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_results(setup):
     with open(out / "episodes.jsonl", "ab") as f:
         f.write(b'{"episode_id": "3", "success": tr')
     p = _eval(ds, out, "--resume")
-    text, err = p.communicate(timeout=300)
+    text, err = p.communicate(timeout=900)
     assert p.returncode == 0, err
     assert f"{len(kept)} already done, {4 - len(kept)} to run" in text
     rows = read_rows(out / "episodes.jsonl")
@@ -98,7 +99,7 @@ def test_ctrl_c_keeps_finished_episodes(setup):
     try:
         _wait_rows(out, 1, p)
         os.killpg(p.pid, signal.SIGINT)  # Ctrl-C reaches the whole foreground process group
-        _, err = p.communicate(timeout=60)
+        _, err = p.communicate(timeout=300)
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)

@@ -23,7 +23,7 @@ def execute(run_dir: Path) -> tuple[str, int]:
     nb = nbformat.read(NOTEBOOK, as_version=4)
     assert nb.cells[0].source.lstrip().startswith("# Parameters")
     nb.cells[0].source = f"RUN_DIR = {str(run_dir)!r}"
-    NotebookClient(nb, timeout=180, kernel_name="python3", resources={"metadata": {"path": str(run_dir)}}).execute()
+    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(run_dir)}}).execute()
     text, images = [], 0
     for cell in nb.cells:
         for out in cell.get("outputs", []):

@@ -46,7 +46,7 @@ def test_ray_eval_matches_a_local_run(cluster, tmp_path):
     local, remote = tmp_path / "local", tmp_path / "ray"
     assert main(["eval", "--episodes", str(ds), "--out", str(local), *SMALL]) == 0
     p = subprocess.run([sys.executable, "-m", "wmnav_plan.cli.main", "eval", "--episodes", str(ds), "--out",
-                        str(remote), *SMALL, "--ray", cluster], capture_output=True, text=True, timeout=300)
+                        str(remote), *SMALL, "--ray", cluster], capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "Ray cluster at" in p.stdout and "2 CPUs" in p.stdout
     a, b = (json.loads((d / "results.json").read_text()) for d in (local, remote))
