@@ -1,0 +1,384 @@
+"""Where a decision step's wall time goes, stage by stage.
+
+Usage:
+    python bench/step_cost.py [--steps 10] [--sizes 320x240,640x480] [--houses gen0,h0000]
+                              [--code LABEL=DIR ...] [--readme] [--profile] [--out FILE]
+
+Each scenario (house x camera size) runs one `wmnav-plan run`-like episode (WMNav preset f,
+offline VLM, optimising executor, realistic sim, the run recorder writing its pictures and
+video to a temporary directory) for at most --steps decision steps, in a subprocess of its
+own, with the stack's functions wrapped by timers. Per decision step it records the wall time
+of agent.step plus the recorder, the time inside every stage (inclusive: the render inside a
+look-ahead capture counts in both) and the number of renders. The stages:
+
+    observe, panorama (the 6-view capture), render (Camera.render), gl (pybullet's
+    getCameraImage inside it), depth_to_points (perception.depth.unproject), integrate
+    (OccupancyMap.integrate), navigability, cvm (areas/update/read/best direction/reset),
+    mosaic_markers (panorama and semantic mosaics, marker drawing), vlm (VLMClient.ask),
+    proposer, execute, grid (planning grid from the map), ompl, trajopt, mpc (MPC ticks),
+    physics (SimEnv.step), step_simulation (pybullet's stepSimulation inside it), ekf,
+    lookahead (the executor's forward captures while driving), recording (RunRecorder.on_step)
+
+"non_vlm" is a step's wall time less its VLM time. Stages that a code tree does not have are
+skipped, so one script measures older and newer code alike: `--code before=/path/to/checkout`
+(repeatable; default: this checkout as "current") runs every scenario against each tree with
+its src/, sim/ and prompts/ first on the path. `--readme` also times the README's first
+command (`wmnav-plan run --out DIR`) end to end. `--profile` saves a cProfile (top functions
+by cumulative and own time) of the first scenario of the first tree beside the JSON.
+Figures are medians over the steps of one run; the machine's load moves them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_HOUSES = ROOT.parent / "shared" / "procthor" / "houses"
+
+# (module, attribute path, stage)
+HOOKS: list[tuple[str, str, str]] = [
+    ("wmnav_plan.policy.stack", "NavStack.observe", "observe"),
+    ("wmnav_plan.policy.stack", "NavStack.execute", "execute"),
+    ("wmnav_sim.env", "SimEnv.capture_panorama", "panorama"),
+    ("wmnav_sim.env", "SimEnv.capture", "capture"),
+    ("wmnav_sim.env", "SimEnv.step", "physics"),
+    ("wmnav_sim.world.camera", "Camera.render", "render"),
+    ("pybullet", "getCameraImage", "gl"),
+    ("pybullet", "stepSimulation", "step_simulation"),
+    ("wmnav_plan.perception.depth", "unproject", "depth_to_points"),
+    ("wmnav_plan.perception.occupancy", "OccupancyMap.integrate", "integrate"),
+    ("wmnav_plan.perception.navigability", "compute_navigability", "navigability"),
+    ("wmnav_plan.world_model.cvm", "CuriosityValueMap.areas", "cvm"),
+    ("wmnav_plan.world_model.cvm", "CuriosityValueMap.update", "cvm"),
+    ("wmnav_plan.world_model.cvm", "CuriosityValueMap.read", "cvm"),
+    ("wmnav_plan.world_model.cvm", "CuriosityValueMap.best_direction", "cvm"),
+    ("wmnav_plan.world_model.cvm", "CuriosityValueMap.reset_disc", "cvm"),
+    ("wmnav_plan.viz.mosaic", "panorama_mosaic", "mosaic_markers"),
+    ("wmnav_plan.viz.mosaic", "semantic_mosaic", "mosaic_markers"),
+    ("wmnav_plan.viz.markers", "draw_markers", "mosaic_markers"),
+    ("wmnav_plan.vlm.client", "VLMClient.ask", "vlm"),
+    ("wmnav_plan.policy.proposer", "ActionProposer.propose_exploration", "proposer"),
+    ("wmnav_plan.policy.proposer", "ActionProposer.propose_goal", "proposer"),
+    ("wmnav_plan.control.executor", "OptimisingExecutor.grid", "grid"),
+    ("wmnav_plan.control.executor", "OptimisingExecutor._look", "lookahead"),
+    ("wmnav_plan.planning.ompl_planner", "OMPLPlanner.plan", "ompl"),
+    ("wmnav_plan.planning.trajopt", "TrajectoryOptimizer.solve", "trajopt"),
+    ("wmnav_plan.control.mpc", "MPCController.step", "mpc"),
+    ("wmnav_plan.estimation.ekf", "PoseEKF.step", "ekf"),
+    ("wmnav_plan.experiment.run_outputs", "RunRecorder.on_step", "recording"),
+]
+STAGES = list(dict.fromkeys(h[2] for h in HOOKS))
+
+
+# ---------------------------------------------------------------------------------- worker
+class StageTimer:
+    """Inclusive time and call count per stage, and exclusive time per call path."""
+
+    def __init__(self) -> None:
+        self.frames: list[list] = []  # [stage, t0, child_s]
+        self.reset()
+
+    def reset(self) -> None:
+        self.incl: dict[str, float] = defaultdict(float)
+        self.calls: dict[str, int] = defaultdict(int)
+        self.excl: dict[str, float] = defaultdict(float)
+
+    def wrap(self, stage: str, fn):
+        timer = self
+
+        @functools.wraps(fn)
+        def timed(*a, **k):
+            outer = [f[0] for f in timer.frames]
+            frame = [stage, time.perf_counter(), 0.0]
+            timer.frames.append(frame)
+            try:
+                return fn(*a, **k)
+            finally:
+                el = time.perf_counter() - frame[1]
+                timer.frames.pop()
+                if stage not in outer:  # recursion / a stage inside itself counts once
+                    timer.incl[stage] += el
+                timer.calls[stage] += 1
+                timer.excl["/".join(outer + [stage])] += el - frame[2]
+                if timer.frames:
+                    timer.frames[-1][2] += el
+
+        timed.__wrapped_stage__ = stage  # type: ignore[attr-defined]
+        return timed
+
+
+def install_hooks(timer: StageTimer) -> list[str]:
+    """Wrap every hook target that exists; returns the hooks installed."""
+    import importlib
+
+    installed = []
+    for modname, attr, stage in HOOKS:
+        try:
+            mod = importlib.import_module(modname)
+        except ImportError:
+            continue
+        owner, name = mod, attr
+        if "." in attr:
+            cls, name = attr.split(".")
+            owner = getattr(mod, cls, None)
+            if owner is None:
+                continue
+        orig = getattr(owner, name, None) if owner is mod else owner.__dict__.get(name)
+        if orig is None:
+            continue
+        wrapped = timer.wrap(stage, orig)
+        setattr(owner, name, wrapped)
+        if owner is mod and not modname == "pybullet":  # functions imported by name elsewhere
+            for other in list(sys.modules.values()):
+                if getattr(other, "__name__", "").startswith(("wmnav_plan", "wmnav_sim")):
+                    for k, v in list(vars(other).items()):
+                        if v is orig:
+                            setattr(other, k, wrapped)
+        installed.append(f"{modname}:{attr}")
+    return installed
+
+
+def _import_everything() -> None:
+    import importlib
+
+    for modname in {h[0] for h in HOOKS}:
+        try:
+            importlib.import_module(modname)
+        except ImportError:
+            pass
+    for modname in ("wmnav_plan.policy.wmnav", "wmnav_plan.experiment.sim_episode", "wmnav_plan.experiment.sim_setup",
+                    "wmnav_plan.policy.presets", "wmnav_plan.vlm.backends.factory", "wmnav_plan.cli.run_cmd"):
+        importlib.import_module(modname)
+
+
+def run_scenario(house: str, size: str, steps: int, profile: Path | None) -> dict:
+    """One episode in this process; per-step timings."""
+    _import_everything()
+    from wmnav_plan.experiment.run_config import RunConfig
+    from wmnav_plan.experiment.run_outputs import RunRecorder
+    from wmnav_plan.experiment.sim_episode import run_sim_episode
+    from wmnav_plan.experiment.sim_setup import make_env, make_episode, stack_config
+    from wmnav_plan.policy.presets import build_agent
+    from wmnav_plan.vlm.backends.factory import build_vlm
+
+    timer = StageTimer()
+    hooks = install_hooks(timer)
+    cfg = RunConfig(max_steps=steps)
+    if house.startswith("gen"):
+        cfg.house_seed = int(house[3:] or 0)
+    else:
+        cfg.house = str(SHARED_HOUSES / f"{house}.json")
+    cfg.width, cfg.height = (int(a) for a in size.split("x"))
+    spec = make_episode(cfg)
+    vlm = build_vlm(cfg.vlm, None)
+    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=cfg.seed)
+    steps_out: list[dict] = []
+    t_step = [0.0]
+    orig_step = agent.step
+
+    def step():
+        timer.reset()
+        t_step[0] = time.perf_counter()
+        return orig_step()
+
+    agent.step = step
+    import contextlib
+    import io
+
+    with tempfile.TemporaryDirectory(prefix="step_cost_") as tmp:
+        rec = RunRecorder(Path(tmp), agent)
+
+        def on_step(r) -> None:
+            with contextlib.redirect_stdout(io.StringIO()):
+                rec.on_step(r)
+            wall = time.perf_counter() - t_step[0]
+            vlm_s = timer.incl.get("vlm", 0.0)
+            steps_out.append({"step": r.step, "stage": r.stage, "wall_s": wall, "vlm_s": vlm_s,
+                              "non_vlm_s": wall - vlm_s, "renders": timer.calls.get("gl", 0),
+                              "physics_steps": timer.calls.get("step_simulation", 0),
+                              "mpc_ticks": timer.calls.get("mpc", 0),
+                              "stages_s": dict(timer.incl), "calls": dict(timer.calls),
+                              "exclusive_s": dict(timer.excl)})
+
+        prof = None
+        if profile is not None:
+            import cProfile
+
+            prof = cProfile.Profile()
+        t0 = time.perf_counter()
+        with make_env(cfg) as env:
+            if prof is not None:
+                prof.enable()
+            result = run_sim_episode(spec, agent, env, stack_config(cfg), seed=cfg.seed, max_steps=cfg.max_steps,
+                                     on_step=on_step, on_stack=rec.attach)
+            if prof is not None:
+                prof.disable()
+        episode_s = time.perf_counter() - t0
+        with contextlib.redirect_stdout(io.StringIO()):
+            rec.finish(cfg, result)
+    if prof is not None:
+        import pstats
+
+        with open(profile, "w") as f:
+            f.write(f"cProfile of bench/step_cost.py, house {house}, {size}, {len(steps_out)} steps\n\n")
+            for key in ("cumulative", "tottime"):
+                pstats.Stats(prof, stream=f).strip_dirs().sort_stats(key).print_stats(45)
+    m = result.metrics
+    import wmnav_plan
+
+    return {"house": house, "size": size, "code": str(Path(wmnav_plan.__file__).parents[1]), "hooks": hooks, "episode_s": episode_s, "steps": steps_out,
+            "metrics": {k: m[k] for k in ("success", "spl", "distance_to_goal", "steps", "path_length", "collisions",
+                                          "stopped", "failure_cause")}}
+
+
+# ---------------------------------------------------------------------------------- driver
+def _env_for(tree: Path, tmp: Path) -> dict[str, str]:
+    """Environment whose Python finds the tree's packages first (prompts/ as wmnav_prompts)."""
+    link_dir = tmp / f"prompts_{abs(hash(str(tree)))}"
+    link_dir.mkdir(exist_ok=True)
+    link = link_dir / "wmnav_prompts"
+    if not link.exists():
+        link.symlink_to(tree / "prompts")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(tree / "src"), str(tree / "sim"), str(link_dir)])
+    return env
+
+
+def summarise(res: dict) -> dict:
+    st = res["steps"]
+    med = lambda xs: statistics.median(xs) if xs else 0.0  # noqa: E731
+    out = {"steps": len(st), "wall_s": med([s["wall_s"] for s in st]), "non_vlm_s": med([s["non_vlm_s"] for s in st]),
+           "vlm_s": med([s["vlm_s"] for s in st]), "renders": med([s["renders"] for s in st]),
+           "episode_s": res["episode_s"], "stages_s": {}, "stages_mean_s": {}}
+    for name in STAGES:
+        vals = [s["stages_s"].get(name, 0.0) for s in st]
+        if any(v > 0 for v in vals):
+            out["stages_s"][name] = med(vals)
+            out["stages_mean_s"][name] = statistics.fmean(vals)
+    return out
+
+
+def time_readme(tree: Path, env: dict[str, str]) -> dict:
+    with tempfile.TemporaryDirectory(prefix="step_cost_readme_") as tmp:
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "wmnav_plan.cli.main", "run", "--out", f"{tmp}/demo"], env=env,
+                              capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+    last = proc.stdout.strip().splitlines()[-2:] if proc.stdout else []
+    return {"wall_s": wall, "returncode": proc.returncode, "summary": last,
+            "error": proc.stderr.strip().splitlines()[-1:] if proc.returncode else []}
+
+
+def print_table(results: dict) -> None:
+    trees = list(results["trees"])
+    scen = results["trees"][trees[0]]["scenarios"]
+    for key in scen:
+        print(f"\n== {key} (median per decision step, seconds)")
+        cols = [results["trees"][t]["scenarios"].get(key) for t in trees]
+        print(f"{'':18s}" + "".join(f"{t:>12s}" for t in trees))
+        rows = ["wall_s", "non_vlm_s", "vlm_s", "renders", "episode_s"]
+        for r in rows:
+            print(f"{r:18s}" + "".join(f"{(c['summary'][r] if c else float('nan')):12.3f}" for c in cols))
+        for name in STAGES:
+            vals = [c["summary"]["stages_mean_s"].get(name) if c else None for c in cols]
+            if any(v is not None for v in vals):
+                print(f"  {name:16s}" + "".join(f"{v:12.3f}" if v is not None else f"{'-':>12s}" for v in vals)
+                      + "   (mean)")
+        for t, c in zip(trees, cols):
+            if c:
+                print(f"  metrics[{t}]: {c['metrics']}")
+    if any("readme" in results["trees"][t] for t in trees):
+        print("\n== README first command (wmnav-plan run --out DIR), wall seconds")
+        for t in trees:
+            r = results["trees"][t].get("readme")
+            if r:
+                print(f"  {t:12s} {r['wall_s']:8.1f} s  rc={r['returncode']}  {' | '.join(r['summary'])}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=10, help="decision steps per scenario (default 10)")
+    ap.add_argument("--sizes", default="320x240,640x480")
+    ap.add_argument("--houses", default="gen0,h0000",
+                    help="genN = the generator's house of seed N; hNNNN = a shared ProcTHOR house")
+    ap.add_argument("--code", action="append", default=[], metavar="LABEL=DIR",
+                    help="a checkout to measure (repeatable; default current=this checkout)")
+    ap.add_argument("--readme", action="store_true", help="also time the README's first command")
+    ap.add_argument("--profile", action="store_true", help="save a cProfile of the first scenario")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "step_cost.json")
+    ap.add_argument("--worker", nargs=4, metavar=("HOUSE", "SIZE", "STEPS", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--worker-profile", type=Path, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        house, size, steps, out = args.worker
+        logging_quiet()
+        res = run_scenario(house, size, int(steps), args.worker_profile)
+        Path(out).write_text(json.dumps(res))
+        return 0
+
+    trees = []
+    for item in args.code or [f"current={ROOT}"]:
+        label, _, d = item.partition("=")
+        if not d or not (Path(d) / "src" / "wmnav_plan").is_dir():
+            print(f"step_cost: --code wants LABEL=DIR with DIR a checkout, got {item!r}", file=sys.stderr)
+            return 2
+        trees.append((label, Path(d).resolve()))
+    results: dict = {"command": " ".join([Path(sys.argv[0]).name] + (argv if argv is not None else sys.argv[1:])),
+                     "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "cpus": os.cpu_count(),
+                     "trees": {}}
+    for label, _ in trees:
+        results["trees"][label] = {"scenarios": {}}
+    with tempfile.TemporaryDirectory(prefix="step_cost_drv_") as tmpd:
+        tmp = Path(tmpd)
+        first = True
+        # scenarios outer, trees inner: the trees see the same machine load as far as possible
+        for house in args.houses.split(","):
+            for size in args.sizes.split(","):
+                key = f"{house}@{size}"
+                for label, tree in trees:
+                    env = _env_for(tree, tmp)
+                    outf = tmp / f"{label}_{key}.json"
+                    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", house, size, str(args.steps),
+                           str(outf)]
+                    prof = None
+                    if args.profile and first:
+                        prof = args.out.with_name(args.out.stem + "_profile.txt")
+                        cmd += ["--worker-profile", str(prof)]
+                    print(f"[{label}] {key} ...", file=sys.stderr, flush=True)
+                    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+                    if proc.returncode != 0:
+                        print(f"[{label}] {key} failed:\n{proc.stderr[-3000:]}", file=sys.stderr)
+                        continue
+                    res = json.loads(outf.read_text())
+                    res["summary"] = summarise(res)
+                    results["trees"][label]["scenarios"][key] = res
+                    first = False
+        if args.readme:
+            for label, tree in trees:
+                print(f"[{label}] README command ...", file=sys.stderr, flush=True)
+                results["trees"][label]["readme"] = time_readme(tree, _env_for(tree, tmp))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=1))
+    print_table(results)
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+def logging_quiet() -> None:
+    import logging
+
+    logging.basicConfig(level=logging.WARNING)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
