@@ -206,3 +206,26 @@ def test_second_egl_env_refused():
         env.reset(demo_house())
         with pytest.raises(RuntimeError, match="EGL"):
             SimEnv(SimConfig(renderer="egl")).reset(demo_house())
+
+
+def test_auto_renderer_takes_egl_once_per_process_and_agrees(capfd):
+    if not _egl_available():
+        pytest.skip("EGL renderer not available")
+    with SimEnv(SimConfig(camera=SPEC)) as first, SimEnv(SimConfig(camera=SPEC)) as second:
+        first.reset(demo_house(), start=POSES[1])
+        second.reset(demo_house(), start=POSES[1])
+        assert (first.renderer, second.renderer) == ("egl", "tiny")  # one EGL client per process
+        a, b = second.capture(), first.capture()
+        from wmnav_sim.house.generator import generate_house
+
+        first.reset(generate_house(0))
+        first.reset(demo_house(), start=POSES[1])
+        c = first.capture()  # after two rebuilds the plugin is loaded again and still renders
+    assert "ven =" not in capfd.readouterr().out  # the plugin's printf()s stay out of our output
+    for egl in (b, c):
+        assert np.mean(a.semantic == egl.semantic) > 0.999  # room floors stay above the ground
+        both = (a.depth < SPEC.max_depth) & (egl.depth < SPEC.max_depth)
+        assert np.quantile(np.abs(a.depth[both] - egl.depth[both]), 0.99) < 0.005
+    with SimEnv(SimConfig(camera=SPEC)) as again:
+        again.reset(demo_house())
+        assert again.renderer == "egl"  # released on close

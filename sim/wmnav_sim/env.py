@@ -7,7 +7,9 @@ physics_hz) physics steps of 1/physics_hz seconds per `step`. Rendering takes no
 
 Each env owns one pybullet DIRECT client (never the default client), so several envs can
 coexist in a process; with the "egl" renderer only one env may be open at a time (a second
-EGL plugin in the same process breaks the first one's rendering), which is checked.
+EGL plugin in the same process breaks the first one's rendering), which is checked. The
+default renderer "auto" takes EGL when it loads and no other env of the process holds it,
+else TinyRenderer (`SimEnv.renderer` tells which); depth and labels agree between the two.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ from __future__ import annotations
 import logging
 import math
 import tempfile
-from dataclasses import dataclass, field
+import threading
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +33,7 @@ from wmnav_plan.vocabulary import PANORAMA_HEADINGS_DEG
 
 from .house.model import House, HouseError
 from .world.builder import BuiltWorld, build_house
-from .world.camera import Camera, RenderConfig, load_egl_plugin
+from .world.camera import Camera, RenderConfig, load_egl_plugin, unload_egl_plugin
 from .world.contacts import ContactEvent, ContactTracker
 from .world.robot import DiffDriveRobot, DriveConfig, clip_command
 from .world.sensors import OdometryNoise, PoseFixConfig, PoseFixSource, WheelOdometry
@@ -51,10 +54,10 @@ class SimConfig:
     """Wheel/caster geometry and motor limits."""
     physics_hz: float = 240.0
     """Physics rate, steps per second."""
-    renderer: str = "tiny"
-    """"tiny" or "egl" (see world.camera.RenderConfig)."""
-    near: float = 0.02
-    """Camera near plane, metres."""
+    renderer: str = "auto"
+    """"auto", "tiny" or "egl" (see world.camera.RenderConfig)."""
+    near: float = 0.1
+    """Camera near plane, metres (see world.camera.RenderConfig)."""
     far: float = 50.0
     """Camera far plane, metres."""
     odometry: OdometryNoise = field(default_factory=OdometryNoise)
@@ -91,6 +94,9 @@ class SimEnv:
 
     _egl_open = 0
     """Number of open envs using the EGL plugin in this process (at most one works)."""
+    _egl_error: str | None = None
+    """Why the EGL plugin failed to load in this process ("auto" then stops trying)."""
+    _egl_lock = threading.Lock()
 
     def __init__(self, config: SimConfig | None = None) -> None:
         self.config = config or SimConfig()
@@ -117,20 +123,39 @@ class SimEnv:
         self._steps = 0
         self._cmd = (0.0, 0.0)
         self._closed = False
+        self.renderer: str = "tiny" if self.render_config.renderer == "tiny" else ""
+        """The renderer in use: "tiny" or "egl" ("" until the first client of an "auto" or
+        "egl" env exists)."""
 
     # -- lifecycle ------------------------------------------------------------------------
     def _new_client(self) -> int:
         self._drop_client()
-        if self.render_config.renderer == "egl" and SimEnv._egl_open > 0:
-            raise RuntimeError("another SimEnv with the EGL renderer is open in this process; close it first "
-                               "(pybullet's EGL plugin supports one client per process)")
-        client = p.connect(p.DIRECT)
-        if client < 0:
-            raise RuntimeError("could not start a pybullet DIRECT client")
-        self._client = client
-        if self.render_config.renderer == "egl":
-            self._egl_plugin = load_egl_plugin(client)
-            SimEnv._egl_open += 1
+        want = self.render_config.renderer
+        with SimEnv._egl_lock:
+            if want == "egl" and SimEnv._egl_open > 0:
+                raise RuntimeError("another SimEnv with the EGL renderer is open in this process; close it first "
+                                   "(pybullet's EGL plugin supports one client per process)")
+            client = p.connect(p.DIRECT)
+            if client < 0:
+                raise RuntimeError("could not start a pybullet DIRECT client")
+            self._client = client
+            egl = want == "egl" or (want == "auto" and SimEnv._egl_open == 0 and SimEnv._egl_error is None)
+            if egl:
+                try:
+                    self._egl_plugin = load_egl_plugin(client)
+                except RuntimeError as e:
+                    if want == "egl":
+                        p.disconnect(client)
+                        self._client = None
+                        raise
+                    SimEnv._egl_error = str(e)
+                    log.warning("EGL renderer unavailable (%s): rendering with TinyRenderer", e)
+                    egl = False
+                else:
+                    SimEnv._egl_open += 1
+            elif want == "auto":
+                log.debug("EGL renderer held by another env of this process: this one uses TinyRenderer")
+            self.renderer = "egl" if egl else "tiny"
         p.setGravity(0, 0, -9.81, physicsClientId=client)
         p.setTimeStep(1.0 / self.config.physics_hz, physicsClientId=client)
         return client
@@ -138,11 +163,12 @@ class SimEnv:
     def _drop_client(self) -> None:
         if self._client is None:
             return
-        if self._egl_plugin is not None:
-            p.unloadPlugin(self._egl_plugin, physicsClientId=self._client)
-            self._egl_plugin = None
-            SimEnv._egl_open -= 1
-        p.disconnect(self._client)
+        with SimEnv._egl_lock:
+            if self._egl_plugin is not None:
+                unload_egl_plugin(self._client, self._egl_plugin)
+                self._egl_plugin = None
+                SimEnv._egl_open -= 1
+            p.disconnect(self._client)
         self._client = None
         self.world = self.robot = self._cam = self._tracker = None
         self._house = None
@@ -176,7 +202,8 @@ class SimEnv:
         self.world = build_house(house, client, mesh_dir, seed=self.config.seed)
         self.robot = DiffDriveRobot(client, self.config.robot, self.config.drive)
         self.world.labels[self.robot.body] = SemanticLabel("robot")
-        self._cam = Camera(client, self.config.camera, self.render_config, self.world.labels)
+        self._cam = Camera(client, self.config.camera, replace(self.render_config, renderer=self.renderer),
+                           self.world.labels)
         self._tracker = ContactTracker(client, self.robot.body, self.world.obstacles, self.world.labels,
                                        release_s=self.config.contact_release_s)
         self._house = house

@@ -17,8 +17,13 @@ robot.py), so it never appears in its own views.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import math
+import os
 import pkgutil
+import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,21 +31,27 @@ import pybullet as p
 
 from wmnav_plan.interfaces import CameraSpec, CameraView, SemanticLabel
 
-RENDERERS = ("tiny", "egl")
+RENDERERS = ("auto", "tiny", "egl")
 
 
 @dataclass(frozen=True)
 class RenderConfig:
     """How views are rendered."""
 
-    renderer: str = "tiny"
-    """"tiny" (pybullet's CPU TinyRenderer) or "egl" (the eglRenderer plugin, OpenGL through
-    EGL; on this machine Mesa llvmpipe, still CPU). The plugin must be loaded before any body
-    exists, so the environment loads it when it creates a client. Depth and segmentation agree
-    with TinyRenderer; RGB does not exactly (EGL ignores the light settings below and adds
+    renderer: str = "auto"
+    """"tiny" (pybullet's CPU TinyRenderer), "egl" (the eglRenderer plugin, OpenGL through
+    EGL; on this machine Mesa llvmpipe, still CPU, 2-3x faster than TinyRenderer) or "auto"
+    (EGL where it loads and no other EGL env is open in the process, else TinyRenderer; the
+    environment resolves it when it creates a client, see SimEnv.renderer). The plugin must
+    be loaded before any body exists, so the environment loads it when it creates a client.
+    Depth and segmentation agree with TinyRenderer (all but ~0.03% of pixels, at edges, with
+    the near plane below); RGB does not exactly (EGL ignores the light settings below and adds
     specular highlights)."""
-    near: float = 0.02
-    """Near clipping plane, metres (well below min_depth so close surfaces still occlude)."""
+    near: float = 0.1
+    """Near clipping plane, metres: below the robot's radius (nothing the camera can face is
+    nearer) and well below min_depth, so close surfaces still occlude; not much lower, or
+    EGL's depth buffer cannot separate the room floors from the ground 1 mm below them
+    (with 0.02 m, 1-6% of a view's pixels changed label between the renderers)."""
     far: float = 50.0
     """Far clipping plane, metres (beyond max_depth so RGB shows the whole room)."""
     light_direction: tuple[float, float, float] = (0.4, 0.3, 1.0)
@@ -54,16 +65,63 @@ class RenderConfig:
             raise ValueError(f"need 0 < near < far, got near={self.near}, far={self.far}")
 
 
+@contextlib.contextmanager
+def quiet_native_output() -> Iterator[None]:
+    """Send what native code prints to file descriptors 1 and 2 to /dev/null (the EGL
+    plugin printf()s its GL vendor when it loads, renders and unloads). Process-wide while it
+    lasts: Python output of other threads in that time is lost too, so envs rendered from
+    several threads at once should use TinyRenderer."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    _c_flush()
+    saved: list[tuple[int, int]] = []
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        yield
+        return
+    try:
+        for fd in (1, 2):
+            with contextlib.suppress(OSError):
+                saved.append((fd, os.dup(fd)))
+                os.dup2(devnull, fd)
+        yield
+    finally:
+        _c_flush()
+        for fd, copy in saved:
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(devnull)
+
+
+_LIBC: list = []
+
+
+def _c_flush() -> None:
+    """fflush(NULL): C stdio buffers written before/inside a redirect go where they belong."""
+    with contextlib.suppress(Exception):
+        if not _LIBC:
+            _LIBC.append(ctypes.CDLL(None))
+        _LIBC[0].fflush(None)
+
+
 def load_egl_plugin(client: int) -> int:
     """Load the eglRenderer plugin into a client (before any body is created); returns the
     plugin id. Raises RuntimeError when it cannot be loaded."""
     loader = pkgutil.get_loader("eglRenderer")
     if loader is None:
         raise RuntimeError("pybullet's eglRenderer plugin is not installed")
-    pid = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=client)  # type: ignore[union-attr]
+    with quiet_native_output():
+        pid = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=client)  # type: ignore[union-attr]
     if pid < 0:
         raise RuntimeError("pybullet's eglRenderer plugin failed to load (no EGL?)")
     return pid
+
+
+def unload_egl_plugin(client: int, plugin: int) -> None:
+    with quiet_native_output():
+        p.unloadPlugin(plugin, physicsClientId=client)
 
 
 def camera_axes(x: float, y: float, yaw: float, spec: CameraSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -99,14 +157,16 @@ class Camera:
     """Renders CameraViews in one pybullet client."""
 
     def __init__(self, client: int, spec: CameraSpec, render: RenderConfig, labels: dict[int, SemanticLabel]) -> None:
-        """`labels`: body id -> label (read at every render, so later bodies are seen)."""
+        """`labels`: body id -> label (read at every render, so later bodies are seen).
+        The camera renders with EGL only for renderer "egl" (the client must have the plugin
+        loaded); "auto" is resolved by the environment, and means TinyRenderer here."""
         self.client = client
         self.spec = spec
         self.render_config = render
         self.labels = labels
         proj = list(p.computeProjectionMatrixFOV(fov=spec.vfov_deg, aspect=spec.width / spec.height,
                                                  nearVal=render.near, farVal=render.far, physicsClientId=client))
-        if render.renderer == "tiny":
+        if render.renderer != "egl":
             # TinyRenderer samples pixel corners, not centres: measured against ray casts, its
             # pixel (u, v) showed the ray through (u - 0.5, v + 0.5). Shift the frustum by half a
             # pixel (NDC 1/W, 1/H; column-major entries (0, 2) and (1, 2)) so that pixel centres
@@ -124,9 +184,10 @@ class Camera:
     def render(self, x: float, y: float, yaw: float, yaw_offset: float = 0.0) -> CameraView:
         """A view from robot pose (x, y, yaw) (world metres/radians) turned by yaw_offset."""
         s, rc = self.spec, self.render_config
-        _, _, rgba, zbuf, seg = p.getCameraImage(
-            s.width, s.height, self.view_matrix(x, y, yaw + yaw_offset), self._proj, shadow=0,
-            lightDirection=list(rc.light_direction), renderer=self._renderer, physicsClientId=self.client)
+        with quiet_native_output() if self._renderer == p.ER_BULLET_HARDWARE_OPENGL else contextlib.nullcontext():
+            _, _, rgba, zbuf, seg = p.getCameraImage(
+                s.width, s.height, self.view_matrix(x, y, yaw + yaw_offset), self._proj, shadow=0,
+                lightDirection=list(rc.light_direction), renderer=self._renderer, physicsClientId=self.client)
         rgb = np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(s.height, s.width, 4)[:, :, :3])
         z = np.asarray(zbuf, dtype=np.float64).reshape(s.height, s.width)
         depth = rc.far * rc.near / (rc.far - (rc.far - rc.near) * z)
