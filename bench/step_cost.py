@@ -203,7 +203,10 @@ def run_scenario(house: str, size: str, steps: int, profile: Path | None) -> dic
                 rec.on_step(r)
             wall = time.perf_counter() - t_step[0]
             vlm_s = timer.incl.get("vlm", 0.0)
-            steps_out.append({"step": r.step, "stage": r.stage, "wall_s": wall, "vlm_s": vlm_s,
+            act = [round(float(a), 3) for a in r.action] if r.action else None
+            steps_out.append({"step": r.step, "stage": r.stage, "wall_s": wall,
+                              "decision": {"direction": r.direction, "choice": r.choice, "action": act,
+                                           "stop": r.stop}, "vlm_s": vlm_s,
                               "non_vlm_s": wall - vlm_s, "renders": timer.calls.get("gl", 0),
                               "physics_steps": timer.calls.get("step_simulation", 0),
                               "mpc_ticks": timer.calls.get("mpc", 0),

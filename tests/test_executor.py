@@ -209,18 +209,23 @@ class SeeingRobot(KinematicRobot):
         return view_of(self.scene, SMALL, self.pose, yaw_offset)
 
 
-def test_look_ahead_sees_an_unmapped_box_and_replans_around_it():
-    """The map says all is free; a box stands on the straight line. With the look-ahead on,
-    the forward view marks it, the rest of the path is found blocked, and the replan goes
-    round it (the robot never enters the box)."""
+@pytest.mark.parametrize("prior", ["free", "unknown"])
+def test_look_ahead_sees_an_unmapped_box_and_replans_around_it(prior):
+    """A box stands on the straight line. The map says all is free (a wrong prior, so the
+    look-ahead must look at every recheck), or it knows nothing (the default look-ahead
+    looks because the path runs through unknown space): the forward view marks the box, the
+    rest of the path is found blocked, and the replan goes round it (the robot never enters
+    the box)."""
     from test_occupancy import Scene
 
     box = (1.8, -0.4, 2.2, 0.4, 1.0)
     robot = SeeingRobot(Pose2D(0.0, 0.0, 0.0), Scene(room=None, boxes=[box]))
     ekf = PoseEKF()
     ekf.reset(robot.pose, 0.01, 0.01)
-    occ = OccupancyMap.from_layout(np.zeros((200, 200), dtype=np.int8), (-5.0, -5.0), OccupancyConfig(stride=1))
-    ex = OptimisingExecutor(Driver(robot, ekf), occ, ExecutorConfig(recheck_s=0.5))
+    layout = np.full((200, 200), 0 if prior == "free" else -1, dtype=np.int8)
+    occ = OccupancyMap.from_layout(layout, (-5.0, -5.0), OccupancyConfig(stride=1))
+    ex = OptimisingExecutor(Driver(robot, ekf), occ, ExecutorConfig(recheck_s=0.5,
+                                                                    look_into_unknown=prior == "unknown"))
     rep = ex.execute(PolarAction(3.5, 0.0))
     assert rep.reached, (rep.reason, rep.detail)
     assert robot.captures >= 2 and rep.replans >= 1 and len(rep.planned_paths) >= 2
@@ -274,3 +279,41 @@ def test_one_execution_in_pybullet_reaches_its_goal_without_contact(env, name):
     if name == "optimising":
         assert rep.trajectories and rep.tracking_rmse < 0.1
         assert len(rep.mpc_ms) == len(rep.tracking_errors) > 0  # one MPC solve per control tick
+
+
+class CountingRobot(KinematicRobot):
+    """A kinematic robot whose camera counts the captures asked of it (and gives none)."""
+
+    def __init__(self, pose: Pose2D) -> None:
+        super().__init__(pose)
+        self.captures = 0
+
+    def capture(self, yaw_offset: float = 0.0):
+        self.captures += 1
+        raise RuntimeError("this fake robot has no camera")
+
+
+def _looking(occ: OccupancyMap, **cfg) -> tuple[CountingRobot, object]:
+    robot = CountingRobot(Pose2D(0.0, 0.0, 0.0))
+    ekf = PoseEKF()
+    ekf.reset(robot.pose, 0.01, 0.01)
+    rep = OptimisingExecutor(Driver(robot, ekf), occ, ExecutorConfig(recheck_s=0.5, **cfg)).execute(
+        PolarAction(2.5, 0.0))
+    assert rep.reached, rep.detail
+    return robot, rep
+
+
+def test_looks_ahead_only_while_the_path_ahead_enters_unknown_space():
+    robot, rep = _looking(open_map())  # everything mapped: nothing a view could add
+    assert robot.captures == 0 and rep.looks_skipped >= 4
+    robot, rep = _looking(open_map(), look_into_unknown=False)
+    assert robot.captures >= 4 and rep.looks_skipped == 0
+    occ = open_map()
+    unknown = occ.state.copy()
+    unknown[:, int((2.6 + 5.0) / occ.resolution):] = -1  # unknown from 0.1 m beyond the goal on
+    robot, rep = _looking(OccupancyMap.from_layout(unknown, occ.origin))
+    assert robot.captures >= 4  # the end of the path stays within the robot's radius of unknown cells
+    unknown[:, int((2.9 + 5.0) / occ.resolution):] = -1  # 0.4 m beyond: farther than the radius
+    unknown[:, int((2.6 + 5.0) / occ.resolution):int((2.9 + 5.0) / occ.resolution)] = 0
+    robot, rep = _looking(OccupancyMap.from_layout(unknown, occ.origin))
+    assert robot.captures == 0

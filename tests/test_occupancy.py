@@ -344,6 +344,18 @@ def test_queries_before_any_view():
         m.to_cell(0.0, 0.0)
 
 
+def test_unknown_near_looks_within_the_radius_and_off_the_map():
+    state = np.zeros((100, 100), np.int8)  # 5 x 5 m from (0, 0), all free ...
+    state[:, 80:] = -1  # ... but x >= 4 m unknown
+    m = OccupancyMap.from_layout(state, (0.0, 0.0))
+    assert not m.unknown_near(np.array([1.0, 2.0, 3.0]), np.array([2.5, 2.5, 2.5]), 0.5)
+    assert m.unknown_near(np.array([1.0, 3.6]), np.array([2.5, 2.5]), 0.5)  # 0.4 m from unknown
+    assert not m.unknown_near(np.array([1.0, 3.6]), np.array([2.5, 2.5]), 0.3)
+    assert m.unknown_near(np.array([1.0]), np.array([-0.2]), 0.1)  # off the map counts as unknown
+    assert not m.unknown_near(np.array([]), np.array([]), 0.5)
+    assert omap().unknown_near(np.array([0.0]), np.array([0.0]), 0.1)  # nothing seen yet
+
+
 def _bench() -> None:
     """Median integrate() time per view size and stride: `python tests/test_occupancy.py --bench`."""
     import statistics

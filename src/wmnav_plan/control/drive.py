@@ -96,6 +96,10 @@ class ExecutionReport:
     """Recovery manoeuvres performed, in order (e.g. "back_off", "rotate")."""
     fallbacks: dict[str, int] = field(default_factory=dict)
     """Counted fallbacks, e.g. {"trajopt": 1, "mpc_ipopt": 3}."""
+    looks: int = 0
+    """Forward views captured and integrated during the execution."""
+    looks_skipped: int = 0
+    """Rechecks without a capture: the rest of the path ran through mapped space."""
     detail: str = ""
     wall_s: float = 0.0
 

@@ -5,7 +5,10 @@ Unknown cells: by default they count as free (`unknown_is_free=True`): explorati
 at the edge of what was seen, and the camera's blind disc around the robot (about 0.9 m at
 0.88 m height and 14 deg pitch) is unknown until the robot drives. To stay safe the executor
 looks ahead while it drives: every `recheck_s` it captures the forward view, integrates it,
-and replans if the rest of its path now crosses an inflated obstacle.
+and replans if the rest of its path now crosses an inflated obstacle. With `look_into_unknown`
+(the default) it captures only when the rest of its path (within the camera's mapping range)
+passes within the inflation radius of unknown cells: through space already mapped a new view
+would only repeat what the map holds (each skipped capture is counted in the report).
 
 Recovery, never an exception: no path -> rotate in place towards the goal and report
 "no_path"; trajectory optimisation failed -> track the OMPL path with a plain time
@@ -44,6 +47,9 @@ class ExecutorConfig:
     """Reached when the pose estimate is this close to the (snapped) goal, metres."""
     recheck_s: float | None = 1.0
     """Capture and integrate the forward view this often while driving, seconds (None = off)."""
+    look_into_unknown: bool = True
+    """At a recheck, capture only when the rest of the path enters unknown space (see module
+    docstring); False = capture at every recheck."""
     max_replans: int = 3
     """Replans after a contact, a blocked path or being stuck."""
     stuck_window_s: float = 3.0
@@ -124,6 +130,7 @@ class OptimisingExecutor:
             rep.detail += f" capture failed: {e};"
             return
         self.occupancy.integrate(view, self.driver.pose)
+        rep.looks += 1
 
     def _plan_and_track(self, goal: tuple[float, float], rep: ExecutionReport) -> str:
         d, cfg = self.driver, self.config
@@ -189,23 +196,35 @@ class OptimisingExecutor:
                     return "stuck"
             if d.time >= next_look:
                 next_look = d.time + cfg.recheck_s
+                if cfg.look_into_unknown and not self._path_enters_unknown(ref, d.time - t_start):
+                    rep.looks_skipped += 1
+                    continue
                 self._look(rep)
                 if self._path_blocked(ref, d.time - t_start):
                     d.stop(rep)
                     return "blocked"
 
+    def _rest_of_path(self, ref, tau: float, reach: float = math.inf) -> np.ndarray:
+        """Points (n, 2) of the reference every 0.1 s from tau on, farther than 0.2 m from the
+        pose estimate (where the robot is) and within `reach` metres of it."""
+        ts = np.arange(tau, ref.duration, 0.1)
+        if len(ts) == 0:
+            return np.zeros((0, 2))
+        pts = ref.sample(ts)[:, :2]
+        p = self.driver.pose
+        r = np.hypot(pts[:, 0] - p.x, pts[:, 1] - p.y)
+        return pts[(r > 0.2) & (r <= reach)]
+
+    def _path_enters_unknown(self, ref, tau: float) -> bool:
+        occ = self.occupancy
+        pts = self._rest_of_path(ref, tau, occ.config.max_range)
+        return occ.unknown_near(pts[:, 0], pts[:, 1], occ.config.inflation_radius)
+
     def _path_blocked(self, ref, tau: float) -> bool:
         """Whether the rest of the reference now crosses an inflated obstacle (ignoring the
         first 0.2 m, where the robot is)."""
-        ts = np.arange(tau, ref.duration, 0.1)
-        if len(ts) == 0:
-            return False
-        pts = ref.sample(ts)[:, :2]
-        p = self.driver.pose
-        far = np.hypot(pts[:, 0] - p.x, pts[:, 1] - p.y) > 0.2
-        grid = self.grid()
-        ok = grid.points_valid(pts[far]) if far.any() else np.array([True])
-        return not bool(np.all(ok))
+        pts = self._rest_of_path(ref, tau)
+        return bool(len(pts)) and not bool(np.all(self.grid().points_valid(pts)))
 
 
 def _plain_reference(path: np.ndarray, x0: np.ndarray, tcfg: TrajOptConfig) -> TimedReference:

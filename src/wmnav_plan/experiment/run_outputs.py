@@ -1,12 +1,18 @@
 """What a run writes while it goes and at its end (see cli.run_cmd for the file list):
 per step a panorama_NN.jpg (the scored mosaic over the annotated chosen-direction image),
-a cvm_NN.png heatmap (agents with a CVM) and a frame of episode.mp4."""
+a cvm_NN.png heatmap (agents with a CVM) and a frame of episode.mp4.
+
+The step's record line and the copies of what changes later (maps, CVM, path) are taken on
+the decision path; drawing and encoding the pictures and the video frame run on one
+background thread, in step order, so the robot does not wait for them. `finish` waits for
+them and raises what any of them raised."""
 
 from __future__ import annotations
 
 import json
 import math
 import platform
+from concurrent.futures import Future, ThreadPoolExecutor
 from importlib import metadata
 from pathlib import Path
 from types import SimpleNamespace
@@ -43,6 +49,8 @@ class RunRecorder:
         self.maps: dict[str, np.ndarray] = {}
         self.travelled = 0.0
         self.video: EpisodeVideo | None = None
+        self._pictures = ThreadPoolExecutor(max_workers=1, thread_name_prefix="run-pictures")
+        self._pending: list[Future] = []
 
     def attach(self, stack: NavStack) -> None:
         self.stack = stack
@@ -55,12 +63,6 @@ class RunRecorder:
         k = rec.step
         self.steps.write(json.dumps(rec.to_dict(), default=_json_default) + "\n")
         self.steps.flush()
-        mosaic = chosen = None
-        if self.pano is not None:
-            mosaic = panorama_mosaic(self.pano, scores=rec.scores)
-            chosen = annotated_choice(self.pano, rec)
-            pano_img = mosaic if chosen is None else np.vstack([mosaic, fit(chosen, mosaic.shape[1], 360)])
-            save_picture(self.out / f"panorama_{k:02d}.jpg", pano_img)
         assert self.stack is not None
         snap = self.stack.occupancy.snapshot()
         self.maps[f"occupancy_{k:02d}"] = snap.state
@@ -72,14 +74,10 @@ class RunRecorder:
         if cvm is not None:
             values = self.maps[f"cvm_{k:02d}"] = _crop_cvm(cvm, snap)
         path = np.array([e[1:3] for r in self.stack.reports for e in r.executed]).reshape(-1, 2)
-        occ, origin, crop = crop_known(snap.state, snap.origin, snap.resolution, 10,
-                                       *([values] if values is not None else []))
-        pic = map_picture(occ, origin, snap.resolution, values=crop[0] if crop else None, path=path, pose=rec.pose_est,
-                          title=f"step {k + 1}" + (" CVM" if values is not None else ""),
-                          untouched=cvm.config.initial_value if cvm is not None else None)
-        if values is not None:
-            save_picture(self.out / f"cvm_{k:02d}.png", pic)
-        self._frame(rec, mosaic, chosen, pic)
+        untouched = cvm.config.initial_value if cvm is not None else None
+        self._pending = [f for f in self._pending if not f.done() or f.exception() is not None]
+        self._pending.append(self._pictures.submit(self._pictures_of_step, rec, self.pano, snap, values, path,
+                                                   untouched))
         if rec.execution:
             self.travelled += rec.execution["path_length_m"]
         calls = sum(1 for _ in rec.vlm_calls)
@@ -87,6 +85,29 @@ class RunRecorder:
                                          if rec.action else "")
         print(f"step {k + 1:2d} [{rec.stage}] subtask: {rec.subtask or '-'} | {what} | "
               f"travelled {self.travelled:.1f} m | VLM calls {calls}", flush=True)
+
+    def _pictures_of_step(self, rec: StepRecord, pano: Panorama | None, snap, values, path, untouched) -> None:
+        """panorama_NN.jpg, cvm_NN.png and the video frame of one step (background thread)."""
+        k = rec.step
+        mosaic = chosen = None
+        if pano is not None:
+            mosaic = panorama_mosaic(pano, scores=rec.scores)
+            chosen = annotated_choice(pano, rec)
+            pano_img = mosaic if chosen is None else np.vstack([mosaic, fit(chosen, mosaic.shape[1], 360)])
+            save_picture(self.out / f"panorama_{k:02d}.jpg", pano_img)
+        occ, origin, crop = crop_known(snap.state, snap.origin, snap.resolution, 10,
+                                       *([values] if values is not None else []))
+        pic = map_picture(occ, origin, snap.resolution, values=crop[0] if crop else None, path=path, pose=rec.pose_est,
+                          title=f"step {k + 1}" + (" CVM" if values is not None else ""), untouched=untouched)
+        if values is not None:
+            save_picture(self.out / f"cvm_{k:02d}.png", pic)
+        self._frame(rec, mosaic, chosen, pic)
+
+    def wait(self) -> None:
+        """Wait for the pictures of every step so far; raises what drawing one raised."""
+        pending, self._pending = self._pending, []
+        for f in pending:
+            f.result()
 
     def _frame(self, rec: StepRecord, mosaic, chosen, pic) -> None:
         """One frame of episode.mp4: the chosen view and the map over the scored mosaic."""
@@ -104,6 +125,10 @@ class RunRecorder:
         from wmnav_sim.house.topdown import save_topdown
 
         self.steps.close()
+        try:
+            self.wait()
+        finally:
+            self._pictures.shutdown(wait=True)
         if self.video is not None:
             self.video.close()
         house = result.spec.house

@@ -231,6 +231,25 @@ class OccupancyMap(Gridded):
         inb = (ii >= 0) & (ii < self.shape[0]) & (jj >= 0) & (jj < self.shape[1])
         return float(self._explored[ii[inb], jj[inb]].sum()) / len(ii)
 
+    def unknown_near(self, xs: np.ndarray, ys: np.ndarray, radius: float) -> bool:
+        """Whether any cell with its centre within `radius` metres of a cell holding one of the
+        world points (xs, ys) is unknown (cells off the map count as unknown)."""
+        xs, ys = np.asarray(xs, dtype=float).ravel(), np.asarray(ys, dtype=float).ravel()
+        if len(xs) == 0:
+            return False
+        if self._frame is None:
+            return True
+        di, dj = _disc_offsets(max(radius, 0.0) / self.resolution)
+        i0, j0 = self.cells(xs, ys)
+        cells = np.unique(i0 * (1 << 32) + j0)  # path samples share cells: look each up once
+        ii = (cells >> 32)[:, None] + di[None, :]
+        jj = (cells - ((cells >> 32) << 32))[:, None] + dj[None, :]
+        h, w = self.shape
+        inb = (ii >= 0) & (ii < h) & (jj >= 0) & (jj < w)
+        if not inb.all():
+            return True
+        return bool(np.any(self._state[ii, jj] == UNKNOWN))
+
     def snapshot(self) -> OccupancySnapshot:
         return OccupancySnapshot(self.origin, self.resolution, self._state.copy(), self._inflated.copy(),
                                  self._explored.copy(), self._logodds.copy())
