@@ -15,7 +15,9 @@ import numpy as np
 import pytest
 from test_mpc import DT, closed_loop, straight_west
 
-from wmnav_plan.control.mpc import MPCConfig, MPCController, export_c
+from wmnav_plan.control.export_c import BUILD_LINE
+from wmnav_plan.control.export_c import main as export_main
+from wmnav_plan.control.mpc import MPCConfig, MPCController
 
 needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 
@@ -87,6 +89,19 @@ def test_no_compiler_falls_back_to_the_interpreted_solver_logged_once(tmp_path, 
     assert mpc.last_status in ("ok", "done") and mpc.fallbacks == 0
 
 
+def test_executor_reports_the_backend_fallback_once(tmp_path) -> None:
+    from test_executor import KinematicRobot, make, open_map
+
+    from wmnav_plan.control.drive import PolarAction
+    from wmnav_plan.interfaces import Pose2D
+
+    cfg = MPCConfig(backend="c", cache_dir=str(tmp_path), compiler="no-such-cc-wmnav")
+    ex = make(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), open_map(), mpc=cfg)
+    reps = [ex.execute(PolarAction(1.0, 0.0)) for _ in range(2)]
+    assert ex.mpc.backend == "python" and all(r.reached for r in reps)
+    assert [r.fallbacks.get("mpc_c_backend", 0) for r in reps] == [1, 0]
+
+
 def test_failing_compiler_falls_back(tmp_path) -> None:
     false = shutil.which("false")
     if false is None:
@@ -113,17 +128,24 @@ def test_unconverged_generated_solve_is_rejected_by_the_residual_check(cache) ->
 
 @pytest.mark.slow
 @needs_cc
-def test_standalone_c_program_builds_and_tracks(tmp_path) -> None:
-    """export_c writes the sources; mpc_main.c builds with the system compiler alone (no
-    CasADi, no Python) and tracks its circular reference with every solve checked."""
-    out = export_c(MPCConfig(), tmp_path / "mpc_c")
-    exe = out / "mpc_main"
-    build = subprocess.run(["cc", "-O1", "-std=c99", "-DCASADI_MAX_NUM_THREADS=4", "mpc_main.c", "wmnav_mpc.c",
-                            "wmnav_mpc_nlp.c", "-lm", "-o", str(exe)], cwd=out, capture_output=True, text=True)
+def test_standalone_c_program_builds_and_tracks(tmp_path, capsys) -> None:
+    """The export command writes the sources; mpc_main.c builds with the system compiler
+    alone (no CasADi, no Python) by the printed line and tracks its circular reference with
+    every solve checked."""
+    out = tmp_path / "mpc_c"
+    assert export_main([str(out)]) == 0
+    assert BUILD_LINE in capsys.readouterr().out
+    build = subprocess.run(BUILD_LINE.split(), cwd=out, capture_output=True, text=True)
     assert build.returncode == 0, build.stderr[-2000:]
-    run = subprocess.run([str(exe), "200"], capture_output=True, text=True, timeout=120)
+    run = subprocess.run([str(out / "mpc_main"), "200"], capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, (run.stdout, run.stderr)
     fields = dict(re.findall(r"(\w+)=([-+.\w]+)", run.stdout))
     assert fields["ticks"] == "200" and fields["rejected"] == "0"
     assert float(fields["rmse_m"]) < 0.05 and float(fields["max_violation"]) <= 1e-5
     assert float(fields["solve_us_median"]) > 0.0
+
+
+def test_export_command_rejects_bad_settings(tmp_path, capsys) -> None:
+    assert export_main([str(tmp_path / "x"), "--horizon", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "horizon" in err[0]

@@ -75,6 +75,7 @@ class OptimisingExecutor:
         self.planner = OMPLPlanner(cfg.planner)
         self.trajopt = TrajectoryOptimizer(cfg.trajopt)
         self.mpc = MPCController(cfg.mpc)
+        self._backend_fallback_reported = False
         self.plan_grids: list[GridMap] = []
 
     # ------------------------------------------------------------------ public
@@ -119,6 +120,9 @@ class OptimisingExecutor:
         d.stop(rep)
         if self.mpc.fallbacks > mpc_fallbacks0:
             rep.fallbacks["mpc_ipopt"] = self.mpc.fallbacks - mpc_fallbacks0
+        if self.mpc.backend_fallbacks and not self._backend_fallback_reported:
+            rep.count_fallback("mpc_c_backend")  # the generated C solver could not be built: interpreted
+            self._backend_fallback_reported = True
         rep.wall_s = time.perf_counter() - t_wall
         return rep
 

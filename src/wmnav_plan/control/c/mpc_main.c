@@ -7,8 +7,9 @@
  * apply (v[1], omega[1]). Prints one line of figures; exit 0 when every solve passed the check
  * and the tracking RMSE is under 5 cm.
  *
- * Build (the files written by wmnav_plan.control.mpc_codegen.export_c):
- *   cc -O2 -DCASADI_MAX_NUM_THREADS=4 mpc_main.c wmnav_mpc.c wmnav_mpc_nlp.c -lm -o mpc_main
+ * Build (the files written by wmnav_plan.control.mpc.export_c):
+ *   cc -O2 -std=c99 -DCASADI_MAX_NUM_THREADS=4 mpc_main.c wmnav_mpc.c wmnav_mpc_nlp.c -lm -o mpc_main
+ * (python -m wmnav_plan.control.export_c OUT_DIR writes them and prints this line)
  * Run: ./mpc_main [ticks]   (default 300) */
 #define _POSIX_C_SOURCE 199309L
 #include <math.h>
