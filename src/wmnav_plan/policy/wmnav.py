@@ -3,7 +3,7 @@ subtasks, the two-stage action proposer — each decision executed on the robot.
 
 One `step()`: panorama -> PredictVLM scores six directions -> memory picks a direction (CVM:
 min-fusion and read-back; none: the raw scores; text-image: the scores of a prompt that
-carries the history and a top-down map of the travelled path, policy.trajectory_map) -> PlanVLM turns the chosen view, the previous
+carries the history and a map of the path so far) -> PlanVLM turns the chosen view, the previous
 subtask and the explanation into a new subtask and a goal flag -> with the flag, GoalVLM
 picks the dense-ray marker on the goal and the robot heads for the mean located goal point,
 stopping within d_thres; without it, ReasonVLM picks an exploration marker (0 = turn around).
