@@ -26,7 +26,7 @@ import numpy as np
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "procthor" / "houses"
 AGENTS = {"f": ("wmnav", "f"), "a": ("wmnav", "a"), "frontier": ("frontier", "f"), "random": ("random", "f"),
           "vlmnav": ("vlmnav", "f"), "b": ("wmnav", "b"), "c": ("wmnav", "c"), "d": ("wmnav", "d"),
-          "e": ("wmnav", "e")}
+          "e": ("wmnav", "e"), "g": ("wmnav", "g")}
 
 
 def make_dataset(limit: int, seed: int, per_house: int):

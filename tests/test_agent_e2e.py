@@ -25,8 +25,8 @@ def env():
         yield e
 
 
-def _run(env, house, goal, agent="wmnav", preset="f", steps=40):
-    a = build_agent(agent, OfflineVLM(), preset=preset)
+def _run(env, house, goal, agent="wmnav", preset="f", steps=40, detector="vlm"):
+    a = build_agent(agent, OfflineVLM(), preset=preset, detector=detector)
     return run_sim_episode(EpisodeSpec(house, house.start, goal), a, env, seed=1, max_steps=steps)
 
 
@@ -71,15 +71,23 @@ def test_every_preset_runs_a_few_steps(env, preset):
         assert ("stop" in tasks) == (not cfg.two_stage)
 
 
+@pytest.mark.parametrize("detector", ["vlm", "semantic"])
 @pytest.mark.parametrize("agent", ["frontier", "random", "vlmnav"])
-def test_baselines_run_on_the_same_stack(env, agent):
+def test_baselines_run_on_the_same_stack(env, agent, detector):
     from wmnav_sim.house.generator import GeneratorConfig, generate_house
 
     house = generate_house(5, GeneratorConfig(n_rooms=4))
-    res = _run(env, house, "toilet", agent=agent, steps=6)
+    res = _run(env, house, "toilet", agent=agent, steps=6, detector=detector)
     assert not res.trace.error
     assert res.metrics["collisions"] == 0
-    assert (res.metrics["vlm_calls"] > 0) == (agent == "vlmnav")
+    # the shared VLM detector asks PredictVLM every step; the semantic camera asks nothing
+    tasks = {c.task for r in res.trace.records for c in r.vlm_calls}
+    if agent == "vlmnav":
+        assert "explore_action" in tasks or "stop" in tasks
+    elif detector == "vlm":
+        assert "predict" in tasks and len(res.trace.records[0].vlm_calls) >= 1
+    else:
+        assert res.metrics["vlm_calls"] == 0
 
 
 class _Recording:

@@ -93,7 +93,7 @@ def test_min_fusion_a_low_score_sticks():
     assert cvm.read(areas) == [pytest.approx(1.0)]
 
 
-def test_neighbouring_views_overlap_gets_the_mean():
+def test_neighbouring_views_overlap_goes_to_the_nearer_heading():
     cvm = CuriosityValueMap()
     navs = open_floor_navs(headings=(30.0, 90.0))  # FoV 79 deg: they share bearings 50.5..69.5 deg
     areas = cvm.areas(navs, Pose2D(0.0, 0.0, 0.0))
@@ -102,12 +102,51 @@ def test_neighbouring_views_overlap_gets_the_mean():
     def at(deg: float, r: float = 2.0) -> float:
         return cvm.value_at(r * math.cos(math.radians(deg)), r * math.sin(math.radians(deg)))
 
-    assert at(60.0) == pytest.approx(5.0)
+    assert at(55.0) == 2.0 and at(65.0) == 8.0  # the overlap is split at 60 deg, not averaged
     assert at(10.0) == 2.0 and at(110.0) == 8.0 and at(-60.0) == 10.0
-    assert cvm.value_at(0.0, 0.0) == pytest.approx(5.0)  # both directions start at the robot
-    # the mean was an observation, fused by min: a later higher pair does not raise it
+    # min fusion: a later higher pair does not raise a cell
     cvm.update(areas, [6.0, 6.0])
-    assert at(60.0) == pytest.approx(5.0) and at(10.0) == 2.0 and at(110.0) == 6.0
+    assert at(55.0) == 2.0 and at(10.0) == 2.0 and at(110.0) == 6.0
+
+
+def test_a_goal_between_two_empty_directions_reads_ten():
+    """The paper: regions where the goal is directly visible get 10 (WMNav's overlap mean read
+    a 10 between two 0s back as about 6.4)."""
+    cvm = CuriosityValueMap()
+    navs = open_floor_navs(headings=(30.0, 90.0, 150.0))
+    areas = cvm.areas(navs, Pose2D(0.0, 0.0, 0.0))
+    cvm.update(areas, [0.0, 10.0, 0.0])
+    values = cvm.read(areas)
+    assert values[0] < 2.0 and values[2] < 2.0
+    assert values[1] > 8.0
+    assert cvm.best_direction(areas) == 1
+
+
+def test_goal_evidence_survives_earlier_low_scores():
+    """A direction once scored 0 and later showing the goal is set back to 10, and wins."""
+    cvm = CuriosityValueMap()
+    navs = open_floor_navs(headings=(30.0, 90.0, 150.0))
+    areas = cvm.areas(navs, Pose2D(0.0, 0.0, 0.0))
+    cvm.update(areas, [0.0, 0.0, 5.0])
+    assert cvm.best_direction(areas) == 2
+    cvm.update(areas, [0.0, 10.0, 5.0])
+    assert cvm.value_at(0.0, 2.0) == 10.0
+    assert cvm.best_direction(areas) == 1
+    # and a later ordinary score lowers it again by min fusion (the goal is no longer seen)
+    cvm.update(areas, [0.0, 3.0, 5.0])
+    assert cvm.value_at(0.0, 2.0) == 3.0
+    # an explicit flag marks the goal even below the goal score
+    cvm.update(areas, [0.0, 7.0, 5.0], goal_visible=[False, True, False])
+    assert cvm.value_at(0.0, 2.0) == 10.0
+
+
+def test_a_room_seen_empty_goes_to_zero_and_stays():
+    """Regions seen without the goal (score 0 from the predictor) hold 0 against later scores."""
+    cvm = CuriosityValueMap()
+    areas = cvm.areas(open_floor_navs(headings=(90.0,)), Pose2D(0.0, 0.0, 0.0))
+    cvm.update(areas, [0.0])
+    cvm.update(areas, [9.0])
+    assert cvm.read(areas) == [pytest.approx(0.0)]
 
 
 def test_read_is_the_mean_over_each_area():
@@ -117,12 +156,16 @@ def test_read_is_the_mean_over_each_area():
     assert cvm.read(areas) == [10.0, 10.0]
     cvm.update(areas, [2.0, 8.0])
     both = areas.masks[0] & areas.masks[1]
-    n_only0, n_both = (areas.masks[0] & ~both).sum(), both.sum()
-    n_only1 = (areas.masks[1] & ~both).sum()
-    assert n_both > 0.1 * n_only0
-    expect0 = (2.0 * n_only0 + 5.0 * n_both) / (n_only0 + n_both)
-    expect1 = (8.0 * n_only1 + 5.0 * n_both) / (n_only1 + n_both)
-    np.testing.assert_allclose(cvm.read(areas), [expect0, expect1], rtol=1e-5)
+    assert both.sum() > 0.1 * areas.masks[0].sum()
+    # each direction reads its own part: the overlap belongs to the nearer heading
+    np.testing.assert_allclose(cvm.read(areas), [2.0, 8.0], rtol=1e-5)
+    cvm.update(areas, [2.0, 8.0])
+    cvm.reset_disc(2.0 * math.cos(math.radians(10)), 2.0 * math.sin(math.radians(10)), 0.5)
+    owner = cvm.owners(areas)
+    i0, i1, j0, j1 = areas.window
+    own0 = areas.masks[0] & (owner == 0)
+    assert cvm.read(areas)[0] == pytest.approx(float(cvm.array[i0:i1, j0:j1][own0].mean()))
+    assert 2.0 < cvm.read(areas)[0] < 10.0
 
 
 def test_read_back_from_a_new_pose_and_best_direction():

@@ -65,6 +65,15 @@ def doorway(img: np.ndarray, floor: int, wall: int, u0: float = 0.4, u1: float =
     return put(img, floor, 0.3, 0.45, u0, u1)
 
 
+def open_far(img: np.ndarray, u0: float = 0.35, u1: float = 0.65) -> np.ndarray:
+    """Open space beyond the floor in columns u0..u1 (no wall seen there: the room goes on)."""
+    h, w = img.shape
+    wall = img[0, int(u0 * w)]
+    cols = slice(int(u0 * w), int(u1 * w))
+    img[:, cols] = np.where(img[:, cols] == wall, BG, img[:, cols])
+    return img
+
+
 def bedroom(h=240, w=320):
     return put(room(h, w, F_BED, W_BED), DRESSER, 0.3, 0.5, 0.7, 0.9)
 
@@ -170,8 +179,9 @@ def test_scene_reading_fractions_rooms_and_goal_geometry():
     put(sem, BED, 0.8, 1.0, 0.5, 0.6)  # rows 80..99, cols 100..119
     r = read_scene(sem, LABELS, "bed")
     assert r.current_room == "kitchen" and r.dominant_room == "kitchen"
-    assert r.room_frac["bedroom"] == pytest.approx(45 * 50 / 20000)
-    assert r.other_rooms == {"bedroom": pytest.approx(45 * 50 / 20000)}
+    # room types come from floor pixels only: walls carry none a camera could see
+    assert r.room_frac["bedroom"] == pytest.approx(15 * 50 / 20000)
+    assert r.other_rooms == {"bedroom": pytest.approx(15 * 50 / 20000)}
     assert r.floor_room_frac["bedroom"] == pytest.approx(15 * 50 / 20000)
     assert r.lower_floor_frac == pytest.approx(1 - 400 / 10000)
     assert r.goal_pixels == 400 and r.goal_visible and r.goal_bottom == 1.0 and r.goal_base == 1.0
@@ -186,7 +196,7 @@ def test_scene_reading_fractions_rooms_and_goal_geometry():
 
 # -- predict ---------------------------------------------------------------------------------
 def test_predict_scores_goal_wall_and_commonsense():
-    tiles = [with_bed(bedroom()), wall_only(), bedroom(), kitchen(), room(240, 320, F_KIT, W_KIT),
+    tiles = [with_bed(bedroom()), wall_only(), bedroom(), open_far(kitchen()), room(240, 320, F_KIT, W_KIT),
              doorway(kitchen(), F_BED, W_BED)]
     vlm = OfflineVLM()
     reply = ask(vlm, "predict", image(mosaic(tiles)))
@@ -194,16 +204,49 @@ def test_predict_scores_goal_wall_and_commonsense():
     assert shape_ok("predict", reply)
     assert s[30] == 10
     assert s[90] == 0
-    assert s[150] > s[210] >= 1 and s[150] <= 9
-    assert s[330] > s[270]  # the doorway into a bedroom beats a plain kitchen
+    assert s[150] > s[210] >= 1 and s[150] <= 9  # a dresser: a bed is likely near it
+    assert s[270] == 0  # a plain kitchen seen to its walls: seen, and without the goal
+    assert s[330] > s[210]  # the doorway into a bedroom beats a kitchen going on
     expl = {d["angle"]: d["explanation"] for d in reply["directions"]}
     assert "bedroom" in expl[150] and "dresser" in expl[150]
     assert "wall" in expl[90]
     assert "doorway to a bedroom" in expl[330]
+    assert "seen to its walls" in expl[270] and "kitchen" in expl[270]
+
+
+def test_predict_a_room_seen_whole_without_the_goal_scores_zero():
+    """The paper's CVM: regions seen and found without the goal get 0; a room that goes on
+    (open space beyond its floor) or shows an opening keeps a commonsense score."""
+    vlm = OfflineVLM()
+    tiles = [room(240, 320, F_LIV, W_LIV), open_far(room(240, 320, F_LIV, W_LIV)),
+             doorway(room(240, 320, F_LIV, W_LIV), F_BED, W_BED, 0.3, 0.7), bedroom(), kitchen(), wall_only()]
+    s = scores(ask(vlm, "predict", image(mosaic(tiles))))
+    assert s[30] == 0 and s[90] >= 1 and s[150] >= 1
+    assert s[210] >= 1  # a dresser in view: a bed is likely near it, not "seen empty"
+    assert s[270] == 0  # a kitchen seen to its walls
+    # the same rule for another goal: a plain kitchen holds no sofa either
+    s = scores(ask(vlm, "predict", image(mosaic(tiles)), goal="sofa"))
+    assert s[270] == 0 and s[90] >= 1
+
+
+def test_predict_current_room_is_the_panoramas_not_the_tiles():
+    """Standing at a threshold: one tile's bottom band shows the next room, the panorama's
+    shows the current one; the tile must not count its own room as "another room"."""
+    vlm = OfflineVLM()
+    threshold = open_far(room(240, 320, F_BED, W_BED))
+    threshold[int(0.85 * 240):] = F_KIT  # the kitchen floor under the robot at the bottom edge
+    tiles = [threshold] + [open_far(room(240, 320, F_KIT, W_KIT)) for _ in range(5)]
+    from wmnav_plan.vlm.offline_world import with_current_room
+
+    readings = with_current_room([read_scene(t, LABELS, "bed") for t in tiles])
+    assert all(r.current_room == "kitchen" for r in readings)
+    assert readings[0].other_rooms.keys() == {"bedroom"}
+    expl = {d["angle"]: d["explanation"] for d in ask(vlm, "predict", image(mosaic(tiles)))["directions"]}
+    assert "doorway to a bedroom" in expl[30]
 
 
 def test_predict_history_lowers_recently_explored_rooms():
-    tiles = [kitchen(), bedroom(), kitchen(), bedroom(), kitchen(), bedroom()]
+    tiles = [open_far(t) for t in (kitchen(), bedroom(), kitchen(), bedroom(), kitchen(), bedroom())]
     vlm = OfflineVLM()
     base = scores(ask(vlm, "predict", image(mosaic(tiles)), goal="sofa"))
     history = "\n".join([  # the agent's style: the chosen direction's explanation

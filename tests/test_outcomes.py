@@ -9,11 +9,11 @@ from wmnav_plan.policy.records import StepRecord, StopReason, summarise_executio
 
 
 def test_the_records_serialise_to_the_words():
-    rec = StepRecord(3, stop=True, stop_reason=StopReason.WITHIN_D_THRES)
+    rec = StepRecord(3, stop=True, stop_reason=StopReason.IN_SUCCESS_REGION)
     rep = ExecutionReport("naive", PolarAction(1.0, 0.0), (1.0, 0.0), reason=ExecutionOutcome.NO_PATH)
     rec.execution = summarise_execution(rep)
     d = json.loads(json.dumps(rec.to_dict()))
-    assert d["stop_reason"] == "within_d_thres" and d["execution"]["reason"] == "no_path"
+    assert d["stop_reason"] == "in_success_region" and d["execution"]["reason"] == "no_path"
     assert json.loads(json.dumps(StepRecord(0).to_dict()))["stop_reason"] == ""
     assert json.dumps({"failure_cause": FailureCause.OUT_OF_STEPS}) == '{"failure_cause": "out_of_steps"}'
 

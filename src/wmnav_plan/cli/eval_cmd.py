@@ -42,7 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=Path, required=True, help="episodes file (Habitat json.gz)")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--agent", default="wmnav", help="wmnav (default), vlmnav, frontier, random")
-    p.add_argument("--preset", default="f", help="WMNav preset a-f (paper Table 2; default f)")
+    p.add_argument("--preset", default="f", help="WMNav preset a-g (a-f: the paper's Table 2 rows; g: f + frontier-aware read-back; default f)")
     p.add_argument("--detector", default="vlm", help="goal detector of every agent: vlm (default) or semantic")
     p.add_argument("--hallucination", type=float, default=0.0,
                    help="offline VLM false-detection rate per judgement, 0-1 (default 0)")

@@ -31,7 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rooms", type=int, help="rooms of the generated house (1-12)")
     p.add_argument("--goal", help="goal category: chair, bed, plant, toilet, tv_monitor, sofa")
     p.add_argument("--agent", help="wmnav (default), vlmnav, frontier, random")
-    p.add_argument("--preset", help="WMNav preset a-f (paper Table 2; default f)")
+    p.add_argument("--preset", help="WMNav preset a-g (a-f: the paper's Table 2 rows; g: f + frontier-aware read-back; default f)")
+    p.add_argument("--detector", help="goal detector of every agent: vlm (default) or semantic (the sim's camera)")
     p.add_argument("--vlm", help="VLM backend: offline (default), openai, gemini")
     p.add_argument("--vlm-config", type=Path, dest="vlm_config",
                    help="TOML file of the VLM backend's settings (see docs/vlm_backends.md)")
@@ -46,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def resolve(args: argparse.Namespace) -> RunConfig:
     cfg = RunConfig.load(args.config) if args.config else RunConfig()
     for flag, field_ in (("house", "house"), ("seed", "house_seed"), ("rooms", "rooms"), ("goal", "goal"),
-                         ("agent", "agent"), ("preset", "preset"), ("vlm", "vlm"), ("executor", "executor"),
+                         ("agent", "agent"), ("preset", "preset"), ("detector", "detector"), ("vlm", "vlm"), ("executor", "executor"),
                          ("sim", "sim"), ("max_steps", "max_steps"), ("episode_seed", "seed")):
         v = getattr(args, flag)
         if v is not None:
@@ -79,11 +80,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"wmnav-plan run: {out} already holds a run (meta.json); choose another --out", file=sys.stderr)
         return 2
     from wmnav_plan.vlm.backends.errors import BackendConfigError
+    from wmnav_plan.policy.presets import needs_vlm
     from wmnav_plan.vlm.backends.factory import build_vlm, load_settings, usage_meter
 
     vlm_config = Path(cfg.vlm_config) if cfg.vlm_config else None
     try:
-        vlm = build_vlm(cfg.vlm, vlm_config) if cfg.agent in ("wmnav", "vlmnav") else None
+        vlm = build_vlm(cfg.vlm, vlm_config) if needs_vlm(cfg.agent, cfg.detector) else None
     except BackendConfigError as e:
         print(f"wmnav-plan run: {e}", file=sys.stderr)
         return 2
@@ -100,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     from wmnav_plan.experiment.sim_episode import run_sim_episode
     from wmnav_plan.experiment.sim_setup import stack_config
 
-    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=cfg.seed)
+    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=cfg.seed, detector=cfg.detector)
     meter = usage_meter(vlm) if vlm is not None else None
     print(f"{spec.house.id}: find a {spec.goal_category} with {cfg.agent}"
           f"{' preset ' + cfg.preset if cfg.agent == 'wmnav' else ''} ({cfg.vlm} VLM, {cfg.executor} executor) "

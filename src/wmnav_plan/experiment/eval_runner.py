@@ -150,10 +150,7 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
     seed = episode_seed(ep.episode_id)
     t0 = time.perf_counter()
     vlm = make_vlm(cfg.vlm, cfg.vlm_config, cfg.hallucination, seed) if needs_vlm(cfg.agent, cfg.detector) else None
-    if detector_supported():
-        agent = build_agent(cfg.agent, vlm, cfg.preset, seed=seed, detector=cfg.detector)
-    else:
-        agent = build_agent(cfg.agent, vlm, cfg.preset, seed=seed)
+    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=seed, detector=cfg.detector)
     spec = EpisodeSpec(job.house, tuple(ep.start), ep.object_category, ep.episode_id, ep.scene_id,
                        ep.geodesic_distance)
     try:

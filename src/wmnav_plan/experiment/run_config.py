@@ -12,7 +12,7 @@ from typing import Any
 import tomli_w
 
 from wmnav_plan.errors import UserError
-from wmnav_plan.policy.presets import AGENTS, WMNAV_PRESETS, wmnav_config
+from wmnav_plan.policy.presets import AGENTS, DETECTORS, WMNAV_PRESETS, wmnav_config
 from wmnav_plan.policy.stack import EXECUTORS
 from wmnav_plan.vlm.backends.factory import BACKENDS as VLMS
 
@@ -37,6 +37,9 @@ class RunConfig:
     """"wmnav", "vlmnav", "frontier" or "random"."""
     preset: str = "f"
     """WMNav preset (paper Table 2 rows a-f; f = WMNav)."""
+    detector: str = "vlm"
+    """Goal detector shared by every agent: "vlm" (the VLM's goal reading) or "semantic"
+    (the simulator's perfect camera detector)."""
     vlm: str = "offline"
     """VLM backend: "offline", "openai" (OpenAI-compatible) or "gemini"."""
     vlm_config: str = ""
@@ -59,6 +62,7 @@ class RunConfig:
         checks = [
             (self.agent in AGENTS, f"agent must be one of {', '.join(AGENTS)}, got {self.agent!r}"),
             (self.preset in WMNAV_PRESETS, f"preset must be one of {', '.join(WMNAV_PRESETS)}, got {self.preset!r}"),
+            (self.detector in DETECTORS, f"detector must be one of {', '.join(DETECTORS)}, got {self.detector!r}"),
             (self.vlm in VLMS, f"vlm must be one of {', '.join(VLMS)}, got {self.vlm!r}"),
             (self.executor in EXECUTORS, f"executor must be one of {', '.join(EXECUTORS)}, got {self.executor!r}"),
             (self.sim in SIM_CONFIGS, f"sim must be one of {', '.join(SIM_CONFIGS)}, got {self.sim!r}"),

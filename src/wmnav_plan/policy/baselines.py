@@ -3,8 +3,13 @@
 - `RandomAgent`: a random exploration candidate of a random panorama view each step.
 - `FrontierAgent`: classic frontier exploration: go to the nearest frontier of the occupancy
   map (by path over known free cells).
-- Both stop with a VLM-free goal detector (policy.detect: goal pixels of the semantic camera
-  located with depth): head for the detected goal, stop within d_thres of it.
+- Both notice and locate the goal with the detector shared by every agent of a comparison
+  (policy.detect): "vlm" - PredictVLM on the panorama mosaic each step, and GoalVLM's
+  dense-ray marker on a view it scores 10, exactly the reading WMNav uses; "semantic" - the
+  simulator's perfect camera detector. Sightings go into per-instance goal clusters and the
+  robot approaches the target until it is inside the success region (policy.goal_memory),
+  the same stop rule as WMNav. Moves are capped at the proposer's max_length (1.7 m, WMNav's),
+  the same for every agent.
 - `VLMnavAgent` (VLMnav-style): a single forward view, the one-stage proposer's markers,
   the VLM picks one (0 = turn around), and a VLM stop vote each step.
 """
@@ -24,25 +29,45 @@ from wmnav_plan.vocabulary import GOAL_NAMES
 from wmnav_plan.vlm.client import VLMClient
 from wmnav_plan.vlm.parsing import FALLBACK_MOVE
 
-from .detect import DetectorConfig, locate_goal
+from .detect import DetectorConfig, semantic_views, vlm_locate
 from .frontier import nearest_frontier
 from .markers import draw_markers
+from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, in_success_region
 from .proposer import ActionProposer, ProposerConfig
 from .records import StepRecord, StopReason, summarise_execution
 from .stack import NavStack
+from .wmnav import MOSAIC_WIDTH, mosaic_image
+
+
+DETECTORS = ("vlm", "semantic")
 
 
 class _Base:
-    """Shared episode state and the detector-driven goal approach."""
+    """Shared episode state and the goal detection / approach of the baselines."""
 
     name = "base"
-    d_thres = 1.0
+
+    def __init__(self, detector: str, goal: GoalMemoryConfig, semantic: DetectorConfig,
+                 vlm: VLMClient | None, proposer: ActionProposer, navigability: NavigabilityConfig) -> None:
+        if detector not in DETECTORS:
+            raise ValueError(f"detector must be one of {DETECTORS}, got {detector!r}")
+        if detector == "vlm" and vlm is None:
+            raise ValueError(f"the {self.name} agent with the vlm detector needs a VLM")
+        self.detector, self.goal_config, self.semantic, self.vlm = detector, goal, semantic, vlm
+        self.proposer, self.navigability = proposer, navigability
 
     def reset(self, goal_category: str, stack: NavStack) -> None:
         if goal_category not in GOAL_NAMES:
             raise ValueError(f"unknown goal category {goal_category!r}; known: {', '.join(GOAL_NAMES)}")
         self.goal, self.stack, self.k = goal_category, stack, 0
-        self.goal_point: tuple[float, float] | None = None
+        self.goals = GoalMemory(self.goal_config)
+        self.approaching: tuple[int, float] | None = None
+        """(cluster id, distance at the start) of the last move's approach."""
+
+    @property
+    def goal_point(self) -> tuple[float, float] | None:
+        t = self.goals.target
+        return None if t is None else t.point
 
     def _begin(self) -> StepRecord:
         rec = StepRecord(self.k)
@@ -54,34 +79,82 @@ class _Base:
     def _execute(self, rec: StepRecord, action: PolarAction) -> StepRecord:
         t = time.perf_counter()
         rec.action = (action.r, action.theta)
+        rec.goal_clusters = [{"id": c.id, "point": list(c.point), "sightings": len(c.points)}
+                             for c in self.goals.clusters]
         rec.execution = summarise_execution(self.stack.execute(action))
         rec.timing["execute"] = time.perf_counter() - t
         return rec
 
-    def _towards_detection(self, rec: StepRecord, pano, detector: DetectorConfig) -> PolarAction | None:
-        """Stop at / head for a detected goal; None when nothing is detected."""
+    def _towards_detection(self, rec: StepRecord, pano) -> PolarAction | None:
+        """Detect the goal (the shared detector); stop inside the success region of the
+        target cluster on a fresh sighting, or head for the target; None when there is none.
+        Near the target (verify_distance) the view facing it is the one looked at."""
         pose = self.stack.pose
-        g = locate_goal(pano, pose, self.goal, detector)
-        if g is not None:
-            self.goal_point = g
-        if self.goal_point is None:
+        gcfg = self.goal_config
+        if self.approaching is not None:
+            self.goals.approach_ended(*self.approaching, pose)
+        self.approaching = None
+        target = self.goals.target
+        facing = None
+        if target is not None and math.hypot(target.point[0] - pose.x, target.point[1] - pose.y) <= gcfg.verify_distance:
+            bearing = math.atan2(target.point[1] - pose.y, target.point[0] - pose.x) - pose.yaw
+            facing = min(range(len(pano.views)), key=lambda k: abs(wrap_angle(pano.views[k].yaw_offset - bearing)))
+        if self.detector == "semantic":
+            located = semantic_views(pano, pose, self.goal, self.semantic)
+            rec.goal_views = sorted(located)
+            for xy in located.values():
+                self.goals.add(xy, self.k, seen_from=(pose.x, pose.y))
+            near = target is not None and math.hypot(target.point[0] - pose.x,
+                                                     target.point[1] - pose.y) < gcfg.blind_distance
+            if facing is not None and facing not in located and not near:
+                v = pano.views[facing]
+                self.goals.reject_in_view(pose, v.yaw_offset, 0.5 * math.radians(v.spec.hfov_deg),
+                                          self.semantic.max_range)
+        else:
+            self._vlm_detect(rec, pano, pose, facing)
+        target = self.goals.target
+        if target is None:
             return None
-        g = self.goal_point
-        rec.stage, rec.goal_flag, rec.goal_point = "goal", True, g
-        d = math.hypot(g[0] - pose.x, g[1] - pose.y)
-        if d <= self.d_thres:
-            rec.stop, rec.stop_reason = True, StopReason.WITHIN_D_THRES
+        rec.stage, rec.goal_flag, rec.goal_point = "goal", True, target.point
+        if in_success_region(self.goals, pose, self.stack.occupancy):
+            rec.stop, rec.stop_reason = True, StopReason.IN_SUCCESS_REGION
             return None
-        return PolarAction(d, wrap_angle(math.atan2(g[1] - pose.y, g[0] - pose.x) - pose.yaw))
+        r, theta, d = approach_move(self.goals, pose)
+        self.approaching = (target.id, d)
+        return PolarAction(r, theta)
+
+    def _vlm_detect(self, rec: StepRecord, pano, pose, facing: int | None) -> None:
+        """PredictVLM on the mosaic; GoalVLM on the view facing a near target (`facing`), else
+        on the first view PredictVLM scores 10."""
+        pred = self.vlm.ask(rec, "predict", "predict", [mosaic_image(pano, MOSAIC_WIDTH)], goal=self.goal,
+                            memory_text="")
+        angles = sorted(pred.scores)
+        scores = [float(pred.scores[a]) for a in angles]
+        rec.scores = scores
+        rec.goal_views = [i for i, s in enumerate(scores) if s >= 10]
+        i = facing if facing is not None else (rec.goal_views[0] if rec.goal_views else None)
+        if i is None:
+            return
+        view = pano.views[i]
+        nav = compute_navigability(view, self.navigability)
+        chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
+        if chosen is None and cands:
+            self.goals.reject_in_view(pose, view.yaw_offset, 0.5 * math.radians(view.spec.hfov_deg),
+                                      view.spec.max_depth + self.goal_config.merge_radius)
+        elif chosen is not None:
+            self.goals.add(chosen.endpoint(pose), self.k, seen_from=(pose.x, pose.y))
 
 
 @dataclass
 class RandomConfig:
     seed: int = 0
     """Seed of the agent's own choices."""
-    d_thres: float = 1.0
-    """Stop this close to a detected goal, metres."""
-    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    detector: str = "vlm"
+    """The shared goal detector: "vlm" or "semantic" (policy.detect)."""
+    goal: GoalMemoryConfig = field(default_factory=GoalMemoryConfig)
+    """Goal clusters and the stop rule (as WMNav's)."""
+    semantic: DetectorConfig = field(default_factory=DetectorConfig)
+    """Thresholds of the semantic detector."""
     proposer: ProposerConfig = field(default_factory=ProposerConfig)
     navigability: NavigabilityConfig = field(default_factory=NavigabilityConfig)
 
@@ -89,10 +162,9 @@ class RandomConfig:
 class RandomAgent(_Base):
     name = "random"
 
-    def __init__(self, config: RandomConfig | None = None) -> None:
-        self.config = config or RandomConfig()
-        self.d_thres = self.config.d_thres
-        self.proposer = ActionProposer(self.config.proposer)
+    def __init__(self, config: RandomConfig | None = None, vlm: VLMClient | None = None) -> None:
+        self.config = c = config or RandomConfig()
+        super().__init__(c.detector, c.goal, c.semantic, vlm, ActionProposer(c.proposer), c.navigability)
 
     def reset(self, goal_category: str, stack: NavStack) -> None:
         super().reset(goal_category, stack)
@@ -101,7 +173,7 @@ class RandomAgent(_Base):
     def step(self) -> StepRecord:
         rec = self._begin()
         pano = self.stack.observe()
-        action = self._towards_detection(rec, pano, self.config.detector)
+        action = self._towards_detection(rec, pano)
         if rec.stop:
             return rec
         if action is None:
@@ -123,24 +195,31 @@ class RandomAgent(_Base):
 
 @dataclass
 class FrontierConfig:
-    d_thres: float = 1.0
-    """Stop this close to a detected goal, metres."""
-    max_step: float = 4.0
-    """Longest move towards a frontier per decision, metres (the map is refreshed after it)."""
-    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    max_step: float = ProposerConfig.max_length
+    """Longest move towards a frontier per decision, metres (the same cap as every agent's
+    exploration moves: the proposer's max_length, WMNav's 1.7 m)."""
+    detector: str = "vlm"
+    """The shared goal detector: "vlm" or "semantic" (policy.detect)."""
+    goal: GoalMemoryConfig = field(default_factory=GoalMemoryConfig)
+    """Goal clusters and the stop rule (as WMNav's)."""
+    semantic: DetectorConfig = field(default_factory=DetectorConfig)
+    """Thresholds of the semantic detector."""
+    proposer: ProposerConfig = field(default_factory=ProposerConfig)
+    """Only for the vlm detector's goal-stage markers."""
+    navigability: NavigabilityConfig = field(default_factory=NavigabilityConfig)
 
 
 class FrontierAgent(_Base):
     name = "frontier"
 
-    def __init__(self, config: FrontierConfig | None = None) -> None:
-        self.config = config or FrontierConfig()
-        self.d_thres = self.config.d_thres
+    def __init__(self, config: FrontierConfig | None = None, vlm: VLMClient | None = None) -> None:
+        self.config = c = config or FrontierConfig()
+        super().__init__(c.detector, c.goal, c.semantic, vlm, ActionProposer(c.proposer), c.navigability)
 
     def step(self) -> StepRecord:
         rec = self._begin()
         pano = self.stack.observe()
-        action = self._towards_detection(rec, pano, self.config.detector)
+        action = self._towards_detection(rec, pano)
         if rec.stop:
             return rec
         if action is None:
@@ -173,6 +252,7 @@ class VLMnavAgent(_Base):
         self.config = config
         self.vlm = vlm
         self.proposer = ActionProposer(config.proposer)
+        self.goal_config = GoalMemoryConfig()
 
     def reset(self, goal_category: str, stack: NavStack) -> None:
         super().reset(goal_category, stack)

@@ -1,6 +1,13 @@
-"""A VLM-free goal detector for the baselines: goal-category pixels in the semantic images
-(a perfect object detector, which only the simulator provides), located in the world from
-depth and the pose estimate."""
+"""Goal detection shared by every agent, so that comparisons isolate exploration.
+
+Two settings (policy.presets.DETECTORS), one for all agents of a comparison:
+- "vlm": the VLM's own goal reading, as WMNav uses it: the goal is seen in a direction when
+  PredictVLM scores it 10, and located by GoalVLM choosing the dense-ray marker at the goal
+  (its end point, where the ray meets the object); a reply of 0 means "not really there".
+- "semantic": the simulator's perfect camera detector: goal-category pixels of the semantic
+  image (>= min_pixels at 320 x 240, scaled by image area), located with depth and the pose
+  estimate (median of their points, within max_range). Only a simulator provides it.
+"""
 
 from __future__ import annotations
 
@@ -8,12 +15,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wmnav_plan.interfaces import CameraView, Panorama, Pose2D
+from wmnav_plan.interfaces import CameraView, Panorama, Pose2D, VLMImage
 from wmnav_plan.perception.depth import unproject
 
 
-@dataclass
+from .markers import draw_markers
+from .proposer import ActionProposer, Candidate
+
+
+@dataclass(frozen=True)
 class DetectorConfig:
+    """The semantic detector's thresholds."""
+
     min_pixels: int = 40
     """Fewest goal pixels in a view for a detection (at 320 x 240; scaled by image area)."""
     max_range: float = 4.5
@@ -28,23 +41,57 @@ def goal_pixels(view: CameraView, category: str) -> np.ndarray:
     return np.isin(view.semantic, ids) if ids else np.zeros(view.depth.shape, dtype=bool)
 
 
+def locate_in_view(view: CameraView, pose: Pose2D, category: str,
+                   config: DetectorConfig | None = None) -> tuple[float, float] | None:
+    """World (x, y) of the goal seen in one view by the semantic detector, or None."""
+    cfg = config or DetectorConfig()
+    mask = goal_pixels(view, category)
+    need = cfg.min_pixels * (mask.size / (320 * 240))
+    if mask.sum() < max(need, 4):
+        return None
+    pts = unproject(view, pose)
+    keep = mask[pts.v, pts.u] & pts.hit
+    if keep.sum() < 4:
+        return None
+    xy = np.median(pts.world[keep, :2], axis=0)
+    if float(np.hypot(xy[0] - pose.x, xy[1] - pose.y)) > cfg.max_range:
+        return None
+    return float(xy[0]), float(xy[1])
+
+
 def locate_goal(pano: Panorama | list[CameraView], pose: Pose2D, category: str,
                 config: DetectorConfig | None = None) -> tuple[float, float] | None:
-    """World (x, y) of the nearest detected goal (median of its pixels' points), or None."""
-    cfg = config or DetectorConfig()
+    """World (x, y) of the nearest goal the semantic detector sees in any view, or None."""
     views = pano.views if isinstance(pano, Panorama) else pano
     best, best_d = None, np.inf
     for view in views:
-        mask = goal_pixels(view, category)
-        need = cfg.min_pixels * (mask.size / (320 * 240))
-        if mask.sum() < max(need, 4):
-            continue
-        pts = unproject(view, pose)
-        keep = mask[pts.v, pts.u] & pts.hit
-        if keep.sum() < 4:
-            continue
-        xy = np.median(pts.world[keep, :2], axis=0)
-        d = float(np.hypot(xy[0] - pose.x, xy[1] - pose.y))
-        if d <= cfg.max_range and d < best_d:
-            best, best_d = (float(xy[0]), float(xy[1])), d
+        xy = locate_in_view(view, pose, category, config)
+        if xy is not None and (d := float(np.hypot(xy[0] - pose.x, xy[1] - pose.y))) < best_d:
+            best, best_d = xy, d
     return best
+
+
+def semantic_views(pano: Panorama, pose: Pose2D, category: str,
+                   config: DetectorConfig | None = None) -> dict[int, tuple[float, float]]:
+    """View index -> located goal point, for every view where the semantic detector sees it."""
+    out = {}
+    for i, view in enumerate(pano.views):
+        xy = locate_in_view(view, pose, category, config)
+        if xy is not None:
+            out[i] = xy
+    return out
+
+
+def vlm_locate(vlm, rec, proposer: ActionProposer, view: CameraView, nav, pose: Pose2D,
+               goal: str) -> tuple[Candidate | None, list[Candidate]]:
+    """GoalVLM on one view: dense-ray markers, the VLM picks the one at the goal.
+    Returns (the chosen candidate or None for "not really there" / no marker, all candidates)."""
+    cands = proposer.propose_goal(nav, view, pose)
+    if not cands:
+        return None, cands
+    rgb, markers = draw_markers(view.rgb, cands)
+    act = vlm.ask(rec, "goal_action", "goal_action",
+                  [VLMImage(rgb, view.semantic, view.labels, tuple(markers), "goal markers")],
+                  n_markers=len(cands), goal=goal)
+    rec.choice = act.action
+    return next((c for c in cands if c.number == act.action), None), cands

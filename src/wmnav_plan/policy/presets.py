@@ -58,27 +58,29 @@ def wmnav_config(preset: str = "f") -> WMNavConfig:
     return replace(WMNAV_PRESETS[preset])
 
 
-def build_agent(agent: str, vlm: VLM | None, preset: str = "f", seed: int = 0):
-    """An agent by name: "wmnav" (with a preset), "vlmnav", "frontier" or "random". VLM
-    agents get a VLMClient around `vlm`; the others need none."""
+def build_agent(agent: str, vlm: VLM | None, preset: str = "f", seed: int = 0, detector: str = "vlm"):
+    """An agent by name: "wmnav" (with a preset), "vlmnav", "frontier" or "random", with the
+    goal detector shared by every agent of a comparison (DETECTORS). Agents that call a VLM
+    (needs_vlm) get a VLMClient around `vlm`."""
     from wmnav_plan.vlm.client import VLMClient
 
+    if detector not in DETECTORS:
+        raise ValueError(f"unknown detector {detector!r}; known: {', '.join(DETECTORS)}")
+    if needs_vlm(agent, detector) and vlm is None:
+        raise ValueError(f"the {agent} agent with the {detector} detector needs a VLM")
+    client = VLMClient(vlm) if vlm is not None else None
     if agent == "wmnav":
-        if vlm is None:
-            raise ValueError("the wmnav agent needs a VLM")
-        return WMNavAgent(wmnav_config(preset), VLMClient(vlm))
+        return WMNavAgent(replace(wmnav_config(preset), detector=detector), client)
     if agent == "vlmnav":
         from .baselines import VLMnavAgent, VLMnavConfig
 
-        if vlm is None:
-            raise ValueError("the vlmnav agent needs a VLM")
-        return VLMnavAgent(VLMnavConfig(), VLMClient(vlm))
+        return VLMnavAgent(VLMnavConfig(), client)
     if agent == "frontier":
         from .baselines import FrontierAgent, FrontierConfig
 
-        return FrontierAgent(FrontierConfig())
+        return FrontierAgent(FrontierConfig(detector=detector), client if detector == "vlm" else None)
     if agent == "random":
         from .baselines import RandomAgent, RandomConfig
 
-        return RandomAgent(RandomConfig(seed=seed))
+        return RandomAgent(RandomConfig(seed=seed, detector=detector), client if detector == "vlm" else None)
     raise ValueError(f"unknown agent {agent!r}; known: {', '.join(AGENTS)}")

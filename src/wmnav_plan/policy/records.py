@@ -16,10 +16,9 @@ class StopReason(StrEnum):
 
     NONE = ""
     """It did not stop."""
-    WITHIN_D_THRES = "within_d_thres"
-    """The located goal is within the stop distance."""
-    CLOSEST_REACHABLE = "closest_reachable"
-    """The robot is as close to the located goal as the map lets it get."""
+    IN_SUCCESS_REGION = "in_success_region"
+    """The target goal, seen from close by, is within the stop distance and in line of sight
+    (policy.goal_memory)."""
     STOP_VLM = "stop_vlm"
     """The VLM's stop vote said stop."""
 
@@ -47,7 +46,13 @@ class StepRecord:
     action: tuple[float, float] | None = None
     """The executed polar action (r m, theta rad)."""
     goal_point: tuple[float, float] | None = None
-    """The averaged located goal point, world metres (estimated frame)."""
+    """The target goal cluster's point, world metres (estimated frame)."""
+    goal_clusters: list[dict[str, Any]] = field(default_factory=list)
+    """Every goal cluster after this step: id, point (x, y), sightings."""
+    goal_views: list[int] = field(default_factory=list)
+    """Directions where the detector saw the goal this step (indices 0..5)."""
+    turned_around: bool = False
+    """The explore stage turned around (the move was proposed on an opposite view)."""
     stop: bool = False
     stop_reason: StopReason = StopReason.NONE
     """Why the agent stopped at this step (NONE when it did not)."""

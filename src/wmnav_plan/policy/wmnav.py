@@ -1,15 +1,22 @@
 """The WMNav agent: PredictVLM as a world model, the curiosity value map as memory, PlanVLM's
-subtasks, the two-stage action proposer — each decision executed on the robot.
+subtasks, the two-stage action proposer - each decision executed on the robot.
 
-One `step()`: panorama -> PredictVLM scores six directions -> memory picks a direction (CVM:
-min-fusion and read-back; none: the raw scores; text-image: the scores of a prompt that
-carries the history and a map of the path so far) -> PlanVLM turns the chosen view, the previous
-subtask and the explanation into a new subtask and a goal flag -> with the flag, GoalVLM
-picks the dense-ray marker on the goal and the robot heads for the mean located goal point,
-stopping within d_thres; without it, ReasonVLM picks an exploration marker (0 = turn around).
-Ablations: memory none/text_image/cvm; subtask decomposition off (no PlanVLM: the flag is
-PredictVLM's 10 for the chosen direction, the subtask the bare goal); two-stage proposer off
-(exploration markers only; a stopping VLM decides each step whether to stop).
+One `step()`: panorama -> PredictVLM
+scores six directions -> memory picks a direction (CVM: fusion and read-back as the paper
+describes, world_model.cvm; none: the raw scores; text-image: the scores of a prompt that
+carries the history and a top-down map of the travelled path, policy.trajectory_map) -> PlanVLM turns the chosen view, the previous
+subtask and the explanation into a new subtask and a goal flag -> with the flag, the goal
+detector locates the goal (detector "vlm": GoalVLM picks the dense-ray marker on it, as WMNav;
+"semantic": the camera's goal pixels) into per-instance clusters (policy.goal_memory) and
+the robot approaches the target cluster until, seen again from close by, it is inside the
+success region (the stop); without it,
+ReasonVLM picks an exploration marker (0 = turn around: the move is then proposed on the best
+view facing away, so the robot really turns).
+Ablations (paper Table 2, policy.presets): memory none/text_image/cvm; subtask decomposition
+off (no PlanVLM: the flag is the detector's sighting in the chosen direction, the subtask the
+bare goal); two-stage proposer off (exploration markers only; a stopping VLM decides each step
+whether to stop). Beyond the paper (preset g): `frontier_weight` adds the unexplored share of
+each direction's area (the explored layer of the occupancy map) to the CVM read-back.
 """
 
 from __future__ import annotations
@@ -30,12 +37,18 @@ from wmnav_plan.vocabulary import GOAL_NAMES
 from wmnav_plan.world_model.cvm import CuriosityValueMap, CVMConfig
 
 from .markers import draw_markers
+from .detect import DetectorConfig, semantic_views, vlm_locate
+from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, in_success_region
 from .proposer import ActionProposer, Candidate, ProposerConfig
 from .records import StepRecord, StopReason, summarise_execution
 from .stack import NavStack
 from .trajectory_map import TrajectoryMapConfig, trajectory_map_image
 
 MEMORIES = ("none", "text_image", "cvm")
+MOSAIC_WIDTH = 960
+"""Default width of PredictVLM's mosaic, pixels."""
+DETECTORS = ("vlm", "semantic")
+"""Goal detectors (policy.detect): the VLM's own reading, or the simulator's semantic camera."""
 
 
 @dataclass
@@ -48,11 +61,11 @@ class WMNavConfig:
     """Subtask decomposition with PlanVLM."""
     two_stage: bool = True
     """Two-stage action proposer (goal stage with GoalVLM); off: a stopping VLM."""
-    d_thres: float = 1.0
-    """Stop when the pose estimate is this close to the located goal, metres (paper: 1.0)."""
-    approach_stop: float = 1.6
-    """Also stop when a goal-stage move reached the free point nearest the located goal and
-    the goal is within approach_stop x d_thres (the goal sits behind furniture or on a wall)."""
+    detector: str = "vlm"
+    """How the goal is noticed and located: "vlm" (PredictVLM's 10 + GoalVLM's marker, the
+    paper's) or "semantic" (the simulator's perfect camera detector); see policy.detect."""
+    goal: GoalMemoryConfig = field(default_factory=GoalMemoryConfig)
+    """Goal clusters and the stop rule (stop only inside the success region)."""
     fallback_move: float = 0.2
     """Forward move when ReasonVLM's reply cannot be parsed, metres (WMNav's)."""
     frontier_weight: float = 0.0
@@ -61,24 +74,34 @@ class WMNavConfig:
     read-back alone)."""
     history_steps: int = 5
     """Earlier steps written into the text-image memory prompt."""
-    mosaic_width: int = 960
-    """Width of PredictVLM's mosaic, pixels."""
+    mosaic_width: int = MOSAIC_WIDTH
+    """Width of PredictVLM's mosaic, pixels (MOSAIC_WIDTH)."""
     cvm: CVMConfig = field(default_factory=CVMConfig)
     proposer: ProposerConfig = field(default_factory=ProposerConfig)
     navigability: NavigabilityConfig = field(default_factory=NavigabilityConfig)
     trajectory_map: TrajectoryMapConfig = field(default_factory=TrajectoryMapConfig)
     """The text-image memory's second image (the travelled path on a top-down map)."""
+    semantic_detector: DetectorConfig = field(default_factory=DetectorConfig)
+    """Thresholds of the semantic detector (used with detector "semantic")."""
+    turn_around_min_gap_deg: float = 120.0
+    """Turn-around: the move is proposed on the best view at least this far from the view
+    it abandons, degrees."""
 
     def __post_init__(self) -> None:
         if self.memory not in MEMORIES:
             raise ValueError(f"memory must be one of {MEMORIES}, got {self.memory!r}")
+        if self.detector not in DETECTORS:
+            raise ValueError(f"detector must be one of {DETECTORS}, got {self.detector!r}")
+        if not 0.0 <= self.frontier_weight <= 1.0:
+            raise ValueError(f"frontier_weight must be in [0, 1], got {self.frontier_weight}")
 
 
 def _image(view: CameraView, rgb: np.ndarray | None = None, markers=(), caption: str = "") -> VLMImage:
     return VLMImage(view.rgb if rgb is None else rgb, view.semantic, view.labels, tuple(markers), caption)
 
 
-def _mosaic_image(pano: Panorama, width: int) -> VLMImage:
+def mosaic_image(pano: Panorama, width: int) -> VLMImage:
+    """PredictVLM's image: the labelled 2x3 mosaic of a panorama (with its semantic mosaic)."""
     labels = {}
     for v in pano.views:
         labels.update(v.labels)
@@ -103,23 +126,22 @@ class WMNavAgent:
         self.k = 0
         self.subtask = ""
         self.goal_flag = False
-        self.goal_points: list[tuple[float, float]] = []
+        self.goals = GoalMemory(self.config.goal)
+        self.approaching: tuple[int, float] | None = None
+        """(cluster id, distance at the start) of the last move's approach (None: explored)."""
         self.since_turnaround = 0
         self.history: list[str] = []
         self.prev_image: VLMImage | None = None
         self.trail: list[tuple[int, float, float]] = []
         """(step number, x, y) of the pose estimate at each text-image memory step."""
-        self.approached = False
-        """The last goal-stage move reached the free point nearest the located goal."""
         p = stack.pose
         self.cvm = CuriosityValueMap(self.config.cvm, centre=(p.x, p.y))
 
     @property
     def goal_point(self) -> tuple[float, float] | None:
-        if not self.goal_points:
-            return None
-        a = np.mean(np.array(self.goal_points), axis=0)
-        return float(a[0]), float(a[1])
+        """The target goal cluster's point, world metres, or None."""
+        t = self.goals.target
+        return None if t is None else t.point
 
     # ------------------------------------------------------------------ one step
     def step(self) -> StepRecord:
@@ -131,15 +153,20 @@ class WMNavAgent:
         pose = stack.pose
         rec.pose_est = (pose.x, pose.y, pose.yaw)
         rec.timing["observe"] = time.perf_counter() - t
-        if self._at_goal(rec):
-            return rec
 
         t = time.perf_counter()
         navs = [compute_navigability(v, cfg.navigability) for v in pano.views]
-        best, scores, explanations = self._predict(rec, pano, navs)
+        best, scores, explanations, located = self._predict(rec, pano, navs)
         rec.timing["predict"] = time.perf_counter() - t
         view, nav = pano.views[best], navs[best]
         rec.direction = best
+        verified = False
+        if cfg.two_stage:
+            t = time.perf_counter()
+            verified = self._verify(rec, pano, navs, located)
+            rec.timing["verify"] = time.perf_counter() - t
+            if rec.stop:
+                return rec
 
         t = time.perf_counter()
         if cfg.subtask:
@@ -151,18 +178,20 @@ class WMNavAgent:
                                 goal=self.goal, **fields)
             if plan.subtask:
                 self.subtask = plan.subtask
-            self.goal_flag = plan.goal_flag
+            self.goal_flag = plan.goal_flag if cfg.detector == "vlm" else best in located
         else:
             self.subtask = f"{GOAL_NAMES[self.goal]}"
-            self.goal_flag = scores[best] >= 10
+            self.goal_flag = best in rec.goal_views
         rec.subtask, rec.goal_flag = self.subtask, self.goal_flag
         rec.timing["plan"] = time.perf_counter() - t
 
         t = time.perf_counter()
         action = None
-        if cfg.two_stage and self.goal_flag:
-            rec.stage = "goal"
-            action = self._goal_stage(rec, view, nav)
+        if cfg.two_stage:
+            if self.goal_flag and not verified:
+                rec.stage = "goal"
+                self._goal_stage(rec, view, nav, located.get(best))
+            action = self._approach(rec)
             if rec.stop:
                 rec.timing["act"] = time.perf_counter() - t
                 return rec
@@ -175,38 +204,54 @@ class WMNavAgent:
                     rec.stop, rec.stop_reason = True, StopReason.STOP_VLM
                     rec.timing["act"] = time.perf_counter() - t
                     return rec
-            action = self._explore(rec, view, nav)
+            action = self._explore(rec, pano, navs, best)
         rec.timing["act"] = time.perf_counter() - t
         self.prev_image = _image(view, caption="previous chosen view")
+        rec.goal_clusters = [{"id": c.id, "point": list(c.point), "sightings": len(c.points)}
+                             for c in self.goals.clusters]
 
         t = time.perf_counter()
         rec.action = (action.r, action.theta)
         rep = stack.execute(action)
         rec.execution = summarise_execution(rep)
-        self.approached = rec.stage == "goal" and rep.reached
         rec.timing["execute"] = time.perf_counter() - t
         return rec
 
     # ---------------------------------------------------------------- stages
-    def _at_goal(self, rec: StepRecord) -> bool:
-        g = self.goal_point
-        if g is None or not self.config.two_stage:
+    def _verify(self, rec: StepRecord, pano: Panorama, navs, located: dict) -> bool:
+        """Near the target (within verify_distance), look at it again: the goal detector on
+        the view facing it gives a fresh sighting (or drops the clusters in that view), and
+        the robot stops if the target is then inside the success region. Also counts the
+        previous move towards a target as a failed approach when it ended outside the stop
+        distance. Returns whether a look was taken."""
+        gcfg, pose = self.config.goal, self.stack.pose
+        if self.approaching is not None:
+            self.goals.approach_ended(*self.approaching, pose)
+        self.approaching = None
+        target = self.goals.target
+        if target is None:
             return False
-        p = self.stack.pose
-        rec.goal_point = g
-        d = math.hypot(g[0] - p.x, g[1] - p.y)
-        if d <= self.config.d_thres:
-            rec.stage, rec.stop, rec.stop_reason, rec.goal_flag = "goal", True, StopReason.WITHIN_D_THRES, True
-            return True
-        if self.approached and d <= self.config.approach_stop * self.config.d_thres:
-            # the executor reached the free point nearest the goal point: no closer is possible
-            rec.stage, rec.stop, rec.stop_reason, rec.goal_flag = "goal", True, StopReason.CLOSEST_REACHABLE, True
-            return True
-        return False
+        gx, gy = target.point
+        if math.hypot(gx - pose.x, gy - pose.y) > gcfg.verify_distance:
+            return False
+        bearing = math.atan2(gy - pose.y, gx - pose.x) - pose.yaw
+        i = min(range(len(pano.views)), key=lambda k: abs(wrap_angle(pano.views[k].yaw_offset - bearing)))
+        rec.stage, rec.goal_flag = "goal", True
+        self._goal_stage(rec, pano.views[i], navs[i], located.get(i))
+        if self.goals.target is not None:
+            rec.goal_point = self.goals.target.point
+            if in_success_region(self.goals, pose, self.stack.occupancy):
+                rec.stop, rec.stop_reason = True, StopReason.IN_SUCCESS_REGION
+                rec.goal_clusters = [{"id": c.id, "point": list(c.point), "sightings": len(c.points)}
+                                     for c in self.goals.clusters]
+        return True
 
-    def _predict(self, rec: StepRecord, pano: Panorama, navs) -> tuple[int, list[float], list[str]]:
+    def _predict(self, rec: StepRecord, pano: Panorama, navs) -> tuple[int, list[float], list[str], dict]:
+        """PredictVLM's scores, the memory's direction choice, and the goal sightings of the
+        detector: (best direction, scores, explanations, {direction: located point} for the
+        semantic detector - empty for "vlm", which locates in the goal stage)."""
         cfg = self.config
-        images = [_mosaic_image(pano, cfg.mosaic_width)]
+        images = [mosaic_image(pano, cfg.mosaic_width)]
         if cfg.memory == "text_image":
             history = "\n".join(self.history[-cfg.history_steps:]) or "This is the first step."
             pose = self.stack.pose
@@ -221,63 +266,132 @@ class WMNavAgent:
         scores = [float(pred.scores[a]) for a in angles]
         explanations = [pred.explanations.get(a, "") for a in angles]
         rec.scores, rec.explanations = scores, explanations
-        if cfg.memory == "cvm":
-            areas = self.cvm.areas(navs, self.stack.pose)
-            self.cvm.update(areas, scores)
-            values = self.cvm.read(areas)
-            rec.cvm_values = [float(v) for v in values]
-            try:
-                best = self.cvm.best_direction(areas)
-            except ValueError:  # every direction blocked: take the raw best
-                best = int(np.argmax(scores))
+        pose = self.stack.pose
+        located: dict[int, tuple[float, float]] = {}
+        if cfg.detector == "semantic":
+            located = semantic_views(pano, pose, self.goal, cfg.semantic_detector)
+            rec.goal_views = sorted(located)
         else:
-            free = [bool(np.any(n.bin_free > 0)) for n in navs]
-            masked = [s if f else -1.0 for s, f in zip(scores, free)]
-            best = int(np.argmax(masked))
+            rec.goal_views = [i for i, s in enumerate(scores) if s >= cfg.cvm.goal_score]
+        free = np.array([bool(np.any(n.bin_free > 0)) for n in navs])
+        if cfg.memory == "cvm":
+            areas = self.cvm.areas(navs, pose)
+            seen = [i in rec.goal_views for i in range(len(scores))]
+            self.cvm.update(areas, scores, goal_visible=seen)
+            values = np.asarray(self.cvm.read(areas), float)
+            if cfg.frontier_weight > 0:
+                values = ((1.0 - cfg.frontier_weight) * values
+                          + cfg.frontier_weight * cfg.cvm.goal_score * self._unexplored(areas))
+            rec.cvm_values = [float(v) for v in values]
+            free = free & areas.nonempty
+        else:
+            values = np.asarray(scores, float)
+        if rec.goal_views:  # a direction showing the goal is taken (CVM: it reads 10 anyway)
+            cand = rec.goal_views
+        elif free.any():
+            cand = [int(i) for i in np.flatnonzero(free)]
+        else:  # every direction blocked: the raw best
+            cand = list(range(len(scores)))
+        best = max(cand, key=lambda i: (values[i], scores[i], -i))
         if cfg.memory == "text_image":
             self.history.append(f"Step {self.k}: went towards {angles[best]} degrees (score {scores[best]:g}): "
                                 f"{explanations[best] or 'no explanation'}")
-        return best, scores, explanations
+        return best, scores, explanations, located
 
-    def _goal_stage(self, rec: StepRecord, view: CameraView, nav) -> PolarAction | None:
+    def _unexplored(self, areas) -> np.ndarray:
+        """(K,) share of each direction's own CVM cells outside the occupancy map's explored
+        layer (0..1)."""
+        occ = self.stack.occupancy
+        owner = self.cvm.owners(areas)
+        i0, i1, j0, j1 = areas.window
+        x0, y0 = self.cvm.origin
+        res = self.cvm.resolution
+        out = np.zeros(len(areas.masks))
+        if occ.explored.size == 0:
+            return out + 1.0
+        h, w = occ.shape
+        for k, m in enumerate(areas.masks):
+            ii, jj = np.nonzero(m & (owner == k))
+            if len(ii) == 0:
+                continue
+            xs = x0 + (jj + j0 + 0.5) * res
+            ys = y0 + (ii + i0 + 0.5) * res
+            ci, cj = occ.cells(xs, ys)
+            inb = (ci >= 0) & (ci < h) & (cj >= 0) & (cj < w)
+            ex = np.zeros(len(xs), bool)
+            ex[inb] = occ.explored[ci[inb], cj[inb]]
+            out[k] = 1.0 - float(ex.mean())
+        return out
+
+    def _goal_stage(self, rec: StepRecord, view: CameraView, nav, located: tuple[float, float] | None) -> None:
+        """Locate the goal in `view` into the goal clusters. GoalVLM's "not really there" (a
+        reply of 0 with markers offered), or the camera detector seeing nothing there from
+        beyond blind_distance of the target, drops the clusters in that view and clears the
+        flag; no markers to offer (no floor in view) decides nothing."""
+        pose, gcfg = self.stack.pose, self.config.goal
+        half = 0.5 * math.radians(view.spec.hfov_deg)
+        if self.config.detector == "semantic":
+            point = located
+            t = self.goals.target
+            near = t is not None and math.hypot(t.point[0] - pose.x, t.point[1] - pose.y) < gcfg.blind_distance
+            if point is None and not near:
+                self.goals.reject_in_view(pose, view.yaw_offset, half, self.config.semantic_detector.max_range)
+        else:
+            chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
+            rec.candidates = [_cand(c) for c in cands]
+            point = None if chosen is None else chosen.endpoint(pose)
+            if chosen is None and cands:
+                self.goals.reject_in_view(pose, view.yaw_offset, half, view.spec.max_depth + gcfg.merge_radius)
+        if point is None:
+            self.goal_flag = rec.goal_flag = False
+            return
+        cluster = self.goals.add(point, self.k, seen_from=(pose.x, pose.y))
+        self.cvm.reset_disc(*cluster.point)
+
+    def _approach(self, rec: StepRecord) -> PolarAction | None:
+        """A move towards the target goal cluster (policy.goal_memory.approach_move); None
+        when there is none. The stop comes only from `_verify`."""
         pose = self.stack.pose
-        cands = self.proposer.propose_goal(nav, view, pose)
-        rec.candidates = [_cand(c) for c in cands]
-        if not cands:
-            self.goal_flag = False
+        move = approach_move(self.goals, pose)
+        if move is None:
             return None
-        rgb, markers = draw_markers(view.rgb, cands)
-        act = self.vlm.ask(rec, "goal_action", "goal_action", [_image(view, rgb, markers, "goal markers")],
-                           n_markers=len(cands), goal=self.goal)
-        rec.choice = act.action
-        chosen = next((c for c in cands if c.number == act.action), None)
-        if chosen is None:  # 0: the goal is not really there
-            self.goal_flag = False
-            rec.goal_flag = False
-            return None
-        self.goal_points.append(chosen.endpoint(pose))
-        g = self.goal_point
-        assert g is not None
-        rec.goal_point = g
-        self.cvm.reset_disc(g[0], g[1])
-        d = math.hypot(g[0] - pose.x, g[1] - pose.y)
-        if d <= self.config.d_thres:
-            rec.stop, rec.stop_reason = True, StopReason.WITHIN_D_THRES
-            return None
-        return PolarAction(d, wrap_angle(math.atan2(g[1] - pose.y, g[0] - pose.x) - pose.yaw))
+        r, theta, d = move
+        rec.stage, rec.goal_point = "goal", self.goals.target.point
+        self.approaching = (self.goals.target.id, d)
+        return PolarAction(r, theta)
 
-    def _explore(self, rec: StepRecord, view: CameraView, nav) -> PolarAction:
+    def _explore(self, rec: StepRecord, pano: Panorama, navs, best: int) -> PolarAction:
+        """ReasonVLM's move on the chosen view; on a turn-around (reply 0, or no move to
+        offer) the move is proposed on the best view facing away instead."""
+        action = self._explore_view(rec, pano.views[best], navs[best])
+        if action is not None:
+            return action
+        rec.turned_around = True
+        self.since_turnaround = 0
+        gap = math.radians(self.config.turn_around_min_gap_deg)
+        away = [i for i, v in enumerate(pano.views)
+                if abs(wrap_angle(v.yaw_offset - pano.views[best].yaw_offset)) >= gap - 1e-9]
+        values = rec.cvm_values or rec.scores or [0.0] * len(pano.views)
+        for i in sorted(away, key=lambda i: -values[i]):
+            action = self._explore_view(rec, pano.views[i], navs[i], allow_turn=False)
+            if action is not None:
+                rec.direction = i
+                return action
+        return PolarAction(0.0, math.pi)
+
+    def _explore_view(self, rec: StepRecord, view: CameraView, nav, allow_turn: bool = True) -> PolarAction | None:
+        """ReasonVLM on one view; None for a turn-around (or no candidate)."""
         cfg, pose = self.config, self.stack.pose
         cands = self.proposer.propose_exploration(nav, view, pose, explored=self.stack.occupancy,
-                                                  steps_since_turnaround=self.since_turnaround)
+                                                  steps_since_turnaround=self.since_turnaround if allow_turn else -1)
         rec.candidates = [_cand(c) for c in cands]
         real = [c for c in cands if not c.is_turn_around]
         turn = len(real) < len(cands)
-        self.since_turnaround += 1
+        if allow_turn:
+            self.since_turnaround += 1
         if not real:
             rec.choice = 0
-            self.since_turnaround = 0
-            return PolarAction(0.0, math.pi)
+            return None
         rgb, markers = draw_markers(view.rgb, cands, turn_around=turn)
         act = self.vlm.ask(rec, "explore_action", "explore_action", [_image(view, rgb, markers, "action markers")],
                            n_markers=len(real), goal=self.goal, subtask=self.subtask or GOAL_NAMES[self.goal])
@@ -285,8 +399,7 @@ class WMNavAgent:
         if act.action == FALLBACK_MOVE:
             return PolarAction(cfg.fallback_move, view.yaw_offset)
         if act.action == 0:
-            self.since_turnaround = 0
-            return PolarAction(0.0, math.pi)
+            return None
         chosen = next(c for c in real if c.number == act.action)
         return PolarAction(chosen.r, chosen.theta)
 

@@ -35,7 +35,7 @@ from wmnav_plan.vlm.errors import VLMUnreadableRequest
 from wmnav_plan.vlm.offline_actions import ActionConfig, explore_choice, goal_choice, stop_decision
 from wmnav_plan.vlm.offline_memory import MapReading, MemoryMapConfig, adjust_direction, read_map
 from wmnav_plan.vlm.offline_world import (
-    Direction, WorldConfig, object_name, plan_subtask, predict_direction, recent_room_counts,
+    Direction, WorldConfig, object_name, plan_subtask, predict_direction, recent_room_counts, with_current_room,
 )
 from wmnav_plan.vlm.priors import Priors, load_priors
 from wmnav_plan.vlm.scene_reading import ReadingConfig, SceneReading, read_scene, split_tiles
@@ -132,8 +132,9 @@ class OfflineVLM:
         recent = recent_room_counts(pr.history_entries(request.prompt), self.config.world.history_recent)
         memory = self._memory_map(request, angles)
         out = []
-        for angle, tile in zip(angles, tiles):
-            reading = self._detect(self._read(tile, image, goal))
+        readings = with_current_room([self._read(tile, image, goal) for tile in tiles])
+        for angle, reading in zip(angles, readings):
+            reading = self._detect(reading)
             d: Direction = predict_direction(angle, reading, self.priors, self.config.world, recent)
             score, explanation = d.score, d.explanation
             if memory is not None and int(angle) in memory.sectors:

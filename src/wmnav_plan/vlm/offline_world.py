@@ -4,14 +4,20 @@ from scene readings (vlm.scene_reading) and the commonsense priors (vlm.priors).
 Direction score (predict), per tile:
 - 10 when the goal is visible;
 - 0 when there is no way on: floor covers less than `no_way_floor_frac` of the lower half;
+- 0 when the tile shows its room to the boundary (floor ends at walls or furniture in at
+  least `seen_empty_enclosed` of the columns), no other room glimpsed through an opening
+  (another room holding most of the tile's floor is seen, not glimpsed), and no object that
+  usually stands near the goal: a room seen and without the goal (the paper:
+  "regions visited and found without the goal get 0");
 - otherwise 1 + round(8 L), with L in [0, 1]:
     L = (1 - w_novelty - w_floor) max(here, doorway_discount * doorway)
         + w_novelty * novelty + w_floor * floor
   here: the rooms in view (weighted by pixel fraction) through P(goal | room), blended with
   weight w_object with the best P(goal | object) over the non-goal objects in view;
   doorway: the best P(goal | room) over rooms seen beyond the current one, scaled by how much
-  of the view they cover (in full from `doorway_full_frac`); novelty: how much of the view
-  shows other rooms (same scaling); floor: the lower half's floor fraction (room to move);
+  of the view their floor covers (in full from `doorway_full_frac`); novelty: how much of the
+  view shows other rooms (same scaling); the current room is the one under the robot in the
+  whole panorama (most floor in the tiles' bottom bands), so it does not flip per tile; floor: the lower half's floor fraction (room to move);
   then, with a text history, minus `history_penalty` per recent entry that names the tile's
   room as a place seen (rooms only named beyond a doorway or in a commonsense clause do not
   count; see `seen_rooms`), never below 1, unless the tile also shows a room no recent entry
@@ -22,7 +28,7 @@ from __future__ import annotations
 
 import re
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from wmnav_plan.vlm.priors import Priors
 from wmnav_plan.vlm.prompt_reading import ROOM_NAMES, ROOM_PATTERNS, rooms_mentioned
@@ -69,14 +75,22 @@ class WorldConfig:
     camera, a wall across the view closer than about 1.1 m)."""
     unknown_room_likelihood: float = 0.15
     """The room term when no room type is in view."""
-    doorway_full_frac: float = 0.05
-    """Other rooms covering this fraction of a view count in full (doorway and novelty)."""
+    doorway_full_frac: float = 0.15
+    """Other rooms whose floor covers this fraction of a view count in full (doorway and
+    novelty); less counts in proportion (a sliver through a doorway is weak evidence)."""
     doorway_discount: float = 0.85
     """A likely room seen through a doorway counts this much of being in it."""
     w_object: float = 0.3
     """Weight of the objects in view against the rooms in view."""
-    w_novelty: float = 0.15
-    """Weight of any other room in view (a new room to explore)."""
+    w_novelty: float = 0.05
+    """Weight of any other room in view (a new room to explore); small, so that a doorway
+    never outscores standing in the room it leads to."""
+    glimpse_min_frac: float = 0.002
+    """Another room's floor covering at least this fraction of a tile is an opening seen (a
+    doorway far off is small): such a tile is never "seen empty"."""
+    seen_empty_enclosed: float = 0.9
+    """Score 0 for a tile whose floor ends at a boundary in at least this share of columns,
+    with no other room glimpsed and no goal (see the module doc)."""
     w_floor: float = 0.05
     """Weight of the free floor in the lower half."""
     history_recent: int = 3
@@ -194,6 +208,14 @@ def predict_direction(angle: int, reading: SceneReading, priors: Priors, cfg: Wo
             return Direction(angle, 0, "No floor to move on in this direction.")
         what = "a wall" if what == "wall" else _article(object_name(what))
         return Direction(angle, 0, f"{what[0].upper() + what[1:]} close ahead; no floor to move on.")
+    glimpsed = [r for r, f in reading.floor_room_frac.items()
+                if r != reading.current_room and cfg.glimpse_min_frac <= f < 0.5 * reading.floor_frac]
+    if (reading.enclosed >= cfg.seen_empty_enclosed and not glimpsed
+            and not _object_lead(reading, priors, cfg)):
+        room = reading.dominant_room
+        where = f"The {ROOM_NAMES[room]}" if room else "The room"
+        return Direction(angle, 0, f"{where} is seen to its walls this way and holds no {object_name(g)}; "
+                                   f"no opening leads on.")
     score = commonsense_score(reading, priors, cfg)
     text = describe(reading, priors)
     room = reading.dominant_room
@@ -203,6 +225,23 @@ def predict_direction(angle: int, reading: SceneReading, priors: Priors, cfg: Wo
         score = max(1, score - penalty)
         text += f" The {ROOM_NAMES[room]} was explored recently."
     return Direction(angle, score, text)
+
+
+def _object_lead(reading: SceneReading, priors: Priors, cfg: WorldConfig) -> list[str]:
+    """Non-goal objects in view that usually stand near the goal (well-supported priors)."""
+    g = reading.goal
+    return [o for o in reading.object_frac if o != g and priors.obj(o, g) >= cfg.object_lead_prior
+            and priors.object_support(o) >= cfg.object_lead_support]
+
+
+def with_current_room(readings: list[SceneReading]) -> list[SceneReading]:
+    """The readings of a panorama's tiles with one current room: the room with most floor in
+    the tiles' bottom bands together (the floor around the robot)."""
+    total: Counter[str] = Counter()
+    for r in readings:
+        total.update(r.bottom_room_frac)
+    current = max(total, key=total.__getitem__) if total else None
+    return [replace(r, current_room=current) for r in readings]
 
 
 # -- plan ----------------------------------------------------------------------------------
@@ -226,8 +265,7 @@ def plan_subtask(reading: SceneReading, priors: Priors, cfg: WorldConfig,
         return previous, False
     if through:
         return f"go through the doorway towards the {ROOM_NAMES[best]}", False
-    lead = [o for o in reading.object_frac if o != g and priors.obj(o, g) >= cfg.object_lead_prior
-            and priors.object_support(o) >= cfg.object_lead_support]
+    lead = _object_lead(reading, priors, cfg)
     if lead:
         o = max(lead, key=lambda x: priors.obj(x, g))
         return f"explore the {ROOM_NAMES[best]} around the {object_name(o)}", False

@@ -27,8 +27,10 @@ class ReadingConfig:
     """... and at least this many pixels (guards tiny images and patches)."""
     object_min_frac: float = 0.005
     """An object category counts as seen from this fraction of the image."""
-    room_min_frac: float = 0.01
-    """A room type counts as seen from this fraction of the image (floor + wall pixels)."""
+    room_min_frac: float = 0.03
+    """A room type counts as seen from this fraction of the image in floor pixels: what is
+    visibly there (a plain wall, or a sliver of floor through a doorway, tells a camera
+    nothing of the room type)."""
     lower_part: float = 0.5
     """The "lower part" where floor means a way on: this bottom fraction of the rows."""
     bottom_band: float = 0.15
@@ -50,7 +52,14 @@ class SceneReading:
     instance_frac: dict[str, float] = field(default_factory=dict)
     """Object instance -> fraction of the image (every instance in view)."""
     room_frac: dict[str, float] = field(default_factory=dict)
-    """Room type -> fraction of floor + wall pixels of that room type (above room_min_frac)."""
+    """Room type -> fraction of floor pixels of that room type (above room_min_frac)."""
+    bottom_room_frac: dict[str, float] = field(default_factory=dict)
+    """Room type -> fraction of the bottom band's pixels that are its floor (where the robot
+    stands)."""
+    enclosed: float = 0.0
+    """Share of columns whose floor, followed upwards from the bottom, ends at a wall, door or
+    object (the room is seen to its boundary that way); columns without floor at the bottom
+    count as enclosed."""
     floor_room_frac: dict[str, float] = field(default_factory=dict)
     """Room type -> fraction of floor pixels of that room type (any amount)."""
     floor_frac: float = 0.0
@@ -170,20 +179,19 @@ def read_scene(semantic: np.ndarray, labels: dict[int, SemanticLabel], goal: str
                 rooms[lab.room_type] = rooms.get(lab.room_type, 0.0) + f
         elif lab.kind in ("wall", "door"):
             wall += f
-            if lab.room_type and lab.kind == "wall":
-                rooms[lab.room_type] = rooms.get(lab.room_type, 0.0) + f
 
     lower = sem[int(round(h * (1.0 - cfg.lower_part))):]
     lower_floor, blocker = _lower_part(lower, labels)
     band = sem[min(h - 1, int(round(h * (1.0 - cfg.bottom_band)))):]
-    current = _dominant_floor_room(band, labels)
+    bottom = _floor_room_fractions(band, labels)
+    current = max(bottom, key=bottom.__getitem__) if bottom else None
 
     gmask = np.isin(sem, _goal_ids(labels, goal))
     gpix = int(gmask.sum())
-    bottom, center, base = 0.0, None, 0.0
+    gbottom, center, base = 0.0, None, 0.0
     if gpix:
         vs, us = np.nonzero(gmask)
-        bottom = (float(vs.max()) + 1.0) / h
+        gbottom = (float(vs.max()) + 1.0) / h
         center = (float(us.mean()), float(vs.mean()))
         base = float(np.median(floor_line_below(sem, gmask, labels)[1])) / h
     visible = gpix >= cfg.goal_min_pixels and gpix >= cfg.goal_min_frac * n
@@ -194,7 +202,8 @@ def read_scene(semantic: np.ndarray, labels: dict[int, SemanticLabel], goal: str
         room_frac={k: v for k, v in rooms.items() if v >= cfg.room_min_frac},
         floor_room_frac=floor_rooms, floor_frac=floor, wall_frac=wall,
         lower_floor_frac=lower_floor, lower_blocker=blocker, current_room=current,
-        goal_pixels=gpix, goal_visible=visible, goal_bottom=bottom, goal_center=center, goal_base=base,
+        bottom_room_frac=bottom, enclosed=_enclosed(sem, labels),
+        goal_pixels=gpix, goal_visible=visible, goal_bottom=gbottom, goal_center=center, goal_base=base,
     )
 
 
@@ -229,14 +238,34 @@ def _lower_part(lower: np.ndarray, labels: dict[int, SemanticLabel]) -> tuple[fl
     return floor / lower.size, blocker
 
 
-def _dominant_floor_room(region: np.ndarray, labels: dict[int, SemanticLabel]) -> str | None:
+def _floor_room_fractions(region: np.ndarray, labels: dict[int, SemanticLabel]) -> dict[str, float]:
+    """Room type -> fraction of the region's pixels that are its floor."""
     ids, counts = _id_counts(region)
-    best: dict[str, int] = {}
+    out: dict[str, float] = {}
+    n = max(1, region.size)
     for i, c in zip(ids.tolist(), counts.tolist()):
         lab = labels.get(i)
         if lab is not None and lab.kind == "floor" and lab.room_type:
-            best[lab.room_type] = best.get(lab.room_type, 0) + c
-    return max(best, key=best.__getitem__) if best else None
+            out[lab.room_type] = out.get(lab.room_type, 0.0) + c / n
+    return out
+
+
+def _enclosed(sem: np.ndarray, labels: dict[int, SemanticLabel]) -> float:
+    """SceneReading.enclosed: per column, the floor run from the bottom up ends at a wall,
+    door or object (not at background: open space beyond the rendered scene)."""
+    h, w = sem.shape
+    floor_ids = [i for i, lab in labels.items() if lab.kind == "floor"]
+    bound_ids = [i for i, lab in labels.items() if lab.kind in ("wall", "door", "object")]
+    is_floor = np.isin(sem, floor_ids)
+    # rows above the floor run that starts at the bottom: the first non-floor row from below
+    run_top = h - np.argmin(is_floor[::-1], axis=0)  # index of the first non-floor row above the run
+    all_floor = is_floor.all(axis=0)
+    cols = np.arange(w)
+    above = np.clip(run_top - 1, 0, h - 1)
+    hit = np.isin(sem[above, cols], bound_ids)
+    no_floor_at_bottom = ~is_floor[h - 1]
+    bounded = (no_floor_at_bottom | hit) & ~all_floor
+    return float(bounded.mean()) if w else 0.0
 
 
 def read_patch(semantic: np.ndarray, labels: dict[int, SemanticLabel], goal: str, u: float, v: float,

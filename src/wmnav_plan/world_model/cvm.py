@@ -7,14 +7,22 @@ a ray_width wide line from the robot out to min(its free distance, effective_ran
 distances from perception.navigability; rays outside the view's FoV have none and draw
 nothing).
 
-Fusion (our reading of WMNav's rule): per cell, the new observation is the mean score of the
-directions whose areas cover it - the score itself for a cell of one direction, the mean of
-the two scores where neighbouring directions overlap (and, at the robot's own position,
-which every direction's lines start from, the mean of all of them) - and it is fused into
-the memory by min(old, new) like every other cell: a low score sticks, a higher one later
-never raises a cell. Read-back: the mean CVM value over each direction's area (the same
-masks, from the current pose); an empty area reads 0 (no way on). `reset_disc` puts a
-located goal's surroundings back to initial_value.
+Fusion, following the paper ("regions visited and found without the goal get 0, regions
+where the goal is directly visible get 10", the rest fused by min(old, new)):
+- each covered cell takes the score of ONE direction: the covering direction whose heading is
+  nearest to the cell's bearing from the robot. (Deviation from WMNav's code, which gives the
+  overlap of two neighbouring directions their mean: there a 10 between two 0s reads back
+  6.4, and a direction showing the goal loses to one showing open floor.)
+- a direction where the goal is visible (score `goal_score`, or flagged explicitly) SETS its
+  cells to goal_score: that evidence is not erased by earlier lower scores (min-fusion alone
+  could never raise a cell, so a place once scored low and later showing the goal would
+  never win);
+- every other cell: min(old, new) - a low score sticks. A 0 comes from the predictor: a
+  direction with no way on, or whose visible room is seen whole and holds no goal.
+Read-back: the mean CVM value over each direction's own part of its area (the same split,
+from the current pose; the paper reads back the whole area, whose overlap with the
+neighbours would again average a goal with empty floor); an empty area reads 0 (no way on). `reset_disc` puts a located goal's surroundings
+back to initial_value.
 
 Grid convention (as perception.occupancy and wmnav_sim.house.navgrid): cell (i, j), row i
 along +y and column j along +x, centre at origin + ((j + 0.5) res, (i + 0.5) res), world
@@ -62,6 +70,9 @@ class CVMConfig:
     """Rays stop at min(free distance, this), metres."""
     goal_reset_radius: float = 1.0
     """Default radius of reset_disc (around a located goal), metres."""
+    goal_score: float = 10.0
+    """The score that means "the goal is visible this way": its area is set to this value
+    whatever it held before (paper: regions where the goal is directly visible get 10)."""
 
 
 @dataclass(frozen=True)
@@ -195,28 +206,60 @@ class CuriosityValueMap(Gridded):
         return DirectionAreas((i0, i1, j0, j1), masks, yaws, (px, py))
 
     # -- memory ---------------------------------------------------------------------------
-    def update(self, areas: DirectionAreas, scores: Sequence[float]) -> None:
-        """Fuse one panorama's scores (one per direction of `areas`, 0-10) into the map."""
+    def update(self, areas: DirectionAreas, scores: Sequence[float],
+               goal_visible: Sequence[bool] | None = None) -> None:
+        """Fuse one panorama's scores (one per direction of `areas`, 0-10) into the map (see
+        the module doc). `goal_visible`: per direction, the goal is seen that way (default:
+        the score is goal_score)."""
         s = np.asarray(scores, np.float32)
         if s.shape != (len(areas.masks),):
             raise ValueError(f"{len(areas.masks)} directions but {s.shape} scores")
         if not np.all(np.isfinite(s)):
             raise ValueError(f"scores must be finite, got {list(scores)}")
+        goal = (s >= self.config.goal_score) if goal_visible is None else np.asarray(goal_visible, bool)
+        if goal.shape != s.shape:
+            raise ValueError(f"{len(s)} scores but {goal.shape} goal flags")
         i0, i1, j0, j1 = areas.window
         if i1 <= i0 or j1 <= j0:
             return
-        m = areas.masks.astype(np.float32)
-        count = m.sum(axis=0)
-        total = np.tensordot(s, m, axes=1)
+        owner = self.owners(areas)
+        seen = owner >= 0
+        new = s[np.maximum(owner, 0)]
         win = self._values[i0:i1, j0:j1]
-        seen = count > 0
-        win[seen] = np.minimum(win[seen], total[seen] / count[seen])
+        raise_to_goal = seen & goal[np.maximum(owner, 0)]
+        lower = seen & ~raise_to_goal
+        win[lower] = np.minimum(win[lower], new[lower])
+        win[raise_to_goal] = self.config.goal_score
+
+    def owners(self, areas: DirectionAreas) -> np.ndarray:
+        """int (window): per cell of the areas' window, the index of the covering direction
+        whose heading is nearest to the cell's bearing from `areas.position`; -1 where no
+        direction covers the cell."""
+        i0, i1, j0, j1 = areas.window
+        x0, y0 = self.origin
+        res = self.resolution
+        cy = y0 + (np.arange(i0, i1) + 0.5) * res - areas.position[1]
+        cx = x0 + (np.arange(j0, j1) + 0.5) * res - areas.position[0]
+        bearing = np.arctan2(cy[:, None], cx[None, :])
+        gap = np.abs((bearing[None] - areas.yaws[:, None, None] + np.pi) % (2 * np.pi) - np.pi)
+        gap = np.where(areas.masks, gap, np.inf)
+        owner = np.argmin(gap, axis=0)
+        return np.where(areas.masks.any(axis=0), owner, -1)
 
     def read(self, areas: DirectionAreas) -> list[float]:
-        """Mean value over each direction's area; 0 for an empty area (no way on)."""
+        """Mean value over each direction's own cells (those it covers nearest to its heading,
+        as `owners`; its whole area when it owns none); 0 for an empty area (no way on)."""
         i0, i1, j0, j1 = areas.window
         win = self._values[i0:i1, j0:j1]
-        return [float(win[m].mean()) if m.any() else 0.0 for m in areas.masks]
+        if not win.size:
+            return [0.0] * len(areas.masks)
+        owner = self.owners(areas)
+        out = []
+        for k, m in enumerate(areas.masks):
+            own = m & (owner == k)
+            sel = own if own.any() else m
+            out.append(float(win[sel].mean()) if sel.any() else 0.0)
+        return out
 
     def best_direction(self, areas: DirectionAreas) -> int:
         """Index of the direction with the highest read-back value among those with a

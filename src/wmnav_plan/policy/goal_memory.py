@@ -1,0 +1,232 @@
+"""Goal evidence kept per object instance, and the stop rule.
+
+Every goal sighting (a world point where the goal was located: the end point of the marker
+GoalVLM chose, or a detector's point) joins the nearest cluster within `merge_radius`, or
+starts a new one; a cluster's point is the mean of its sightings weighted by 1 / range^2 (a
+sighting from close by locates better than one from across the room; two chairs 3 m apart
+stay two clusters, where one running mean would put the goal between them). The target is the
+cluster confirmed most recently (ties: more sightings). Evidence the goal-stage VLM does not
+confirm is dropped: `reject_in_view` removes every cluster the robot is looking at (within
+the view's field of view and range) when the VLM says the goal is not really there, and a
+cluster the robot has failed to get close to `max_failed_approaches` times is dropped too.
+
+Stop rule: stop only inside the success region - within `success_distance - margin` of the
+target's point (its sightings lie on the object's floor line, so this is the distance to the
+object's footprint) and in line of sight of it on the occupancy map - and only once the
+target has been seen from close by (a sighting within `verify_distance`): a target seen only
+from afar is approached to `standoff` metres, where the camera still sees the floor at its
+base, and looked at again (GoalVLM on the view facing it, or the camera detector), so a
+point located wrongly from across a room is corrected or dropped instead of stopped at.
+Closer than `blind_distance` the pitched camera cannot see the floor before the object, so no
+look there drops a target. Nothing stops outside the region.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wmnav_plan.interfaces import Pose2D, wrap_angle
+
+
+@dataclass(frozen=True)
+class GoalMemoryConfig:
+    """How goal sightings are grouped, dropped, and when the robot stops."""
+
+    merge_radius: float = 1.0
+    """A sighting this close to a cluster's point joins it, metres."""
+    success_distance: float = 1.0
+    """Habitat's success distance to the goal object, metres (paper: d_thres = 1.0)."""
+    margin: float = 0.2
+    """Stop this much inside the success distance (pose and localisation errors), metres."""
+    max_failed_approaches: int = 2
+    """Drop a cluster after this many approaches that ended outside the stop distance without
+    getting `min_progress` closer."""
+    min_progress: float = 0.25
+    """An approach that got at least this much closer to the target is not a failure, metres."""
+    verify_distance: float = 2.0
+    """Within this distance of the target, look at it again each step; a sighting from
+    within it is "close" (needed to stop), metres."""
+    standoff: float = 1.3
+    """A target seen only from afar is approached to this distance first, metres."""
+    blind_distance: float = 1.0
+    """Closer than this, a look that does not find the goal does not drop the target (the
+    floor before it is out of view), metres."""
+    min_range: float = 0.5
+    """Sighting ranges below this count as this in the 1 / range^2 weights, metres."""
+    los_clearance: float = 0.3
+    """Line of sight: the last this-many metres before the goal point may be occupied (the
+    object itself), metres."""
+
+    @property
+    def stop_distance(self) -> float:
+        """Stop within this distance of the target's point, metres."""
+        return self.success_distance - self.margin
+
+
+@dataclass
+class GoalCluster:
+    """The sightings of (probably) one object instance."""
+
+    id: int
+    """Cluster number, in the order they were started."""
+    points: list[tuple[float, float]] = field(default_factory=list)
+    """World (x, y) sightings, metres."""
+    weights: list[float] = field(default_factory=list)
+    """Weight of each sighting: 1 / range^2 (range from the robot at the sighting)."""
+    last_step: int = 0
+    """Decision step of the latest sighting."""
+    failed_approaches: int = 0
+    """Approaches that ended outside the stop distance."""
+
+    @property
+    def best_range(self) -> float:
+        """Range of the closest sighting, metres."""
+        return min(1.0 / math.sqrt(w) for w in self.weights) if self.weights else math.inf
+
+    @property
+    def point(self) -> tuple[float, float]:
+        """Weighted mean of the sightings, world metres."""
+        w = np.asarray(self.weights, float) if len(self.weights) == len(self.points) else None
+        a = np.average(np.asarray(self.points, float), axis=0, weights=w)
+        return float(a[0]), float(a[1])
+
+
+class GoalMemory:
+    """Goal clusters of one episode (see the module doc)."""
+
+    def __init__(self, config: GoalMemoryConfig | None = None) -> None:
+        self.config = config or GoalMemoryConfig()
+        self.clusters: list[GoalCluster] = []
+        self._next_id = 0
+        self.dropped = 0
+        """Clusters dropped so far (rejected or given up)."""
+
+    def add(self, point: tuple[float, float], step: int, seen_from: tuple[float, float] | None = None) -> GoalCluster:
+        """Record a sighting (made with the robot at `seen_from`, if given: it sets the
+        sighting's weight); returns the cluster it joined or started."""
+        x, y = float(point[0]), float(point[1])
+        rng = math.hypot(x - seen_from[0], y - seen_from[1]) if seen_from is not None else 1.0
+        weight = 1.0 / max(rng, self.config.min_range) ** 2
+        best, best_d = None, math.inf
+        for c in self.clusters:
+            cx, cy = c.point
+            d = math.hypot(cx - x, cy - y)
+            if d <= self.config.merge_radius and d < best_d:
+                best, best_d = c, d
+        if best is None:
+            best = GoalCluster(self._next_id)
+            self._next_id += 1
+            self.clusters.append(best)
+        best.points.append((x, y))
+        best.weights.append(weight)
+        best.last_step = step
+        return best
+
+    @property
+    def target(self) -> GoalCluster | None:
+        """The cluster confirmed most recently (ties: more sightings), or None."""
+        if not self.clusters:
+            return None
+        return max(self.clusters, key=lambda c: (c.last_step, len(c.points), -c.id))
+
+    def drop(self, cluster: GoalCluster) -> None:
+        if cluster in self.clusters:
+            self.clusters.remove(cluster)
+            self.dropped += 1
+
+    def reject_in_view(self, pose: Pose2D, bearing: float, half_fov: float, max_range: float) -> int:
+        """Drop the clusters inside a view (robot at `pose`, view at robot-frame `bearing`,
+        half field of view and range in radians/metres) that the VLM did not confirm;
+        returns how many were dropped."""
+        gone = []
+        for c in self.clusters:
+            cx, cy = c.point
+            d = math.hypot(cx - pose.x, cy - pose.y)
+            a = wrap_angle(math.atan2(cy - pose.y, cx - pose.x) - pose.yaw - bearing)
+            if d <= max_range and abs(a) <= half_fov:
+                gone.append(c)
+        for c in gone:
+            self.drop(c)
+        return len(gone)
+
+    def approach_ended(self, cluster_id: int | None, start_distance: float, pose: Pose2D) -> None:
+        """Judge the approach to `cluster_id` that started `start_distance` from it and ended
+        at `pose`: failed when still outside the stop distance and not min_progress closer."""
+        c = next((c for c in self.clusters if c.id == cluster_id), None)
+        if c is None:
+            return
+        d = math.hypot(c.point[0] - pose.x, c.point[1] - pose.y)
+        if d > self.config.stop_distance and d > start_distance - self.config.min_progress:
+            self.approach_failed(c)
+
+    def approach_failed(self, cluster: GoalCluster) -> bool:
+        """Count a failed approach; drops the cluster (returns True) at the limit."""
+        cluster.failed_approaches += 1
+        if cluster.failed_approaches >= self.config.max_failed_approaches:
+            self.drop(cluster)
+            return True
+        return False
+
+
+def approach_move(memory: GoalMemory, pose: Pose2D) -> tuple[float, float, float] | None:
+    """(r, theta, start distance) of the move towards the target: to the point itself once it
+    has been seen from close by, else to `standoff` short of it; None without a target."""
+    t = memory.target
+    if t is None:
+        return None
+    gx, gy = t.point
+    d = math.hypot(gx - pose.x, gy - pose.y)
+    theta = wrap_angle(math.atan2(gy - pose.y, gx - pose.x) - pose.yaw)
+    if t.best_range > memory.config.verify_distance:
+        return max(0.0, d - memory.config.standoff), theta, d
+    return d, theta, d
+
+
+def line_of_sight(blocked, x0: float, y0: float, x1: float, y1: float, clearance: float,
+                  step: float) -> bool:
+    """True when no point of the segment (x0, y0) -> (x1, y1) is blocked, except within
+    `clearance` metres of its end (the object the segment points at). `blocked(xs, ys)`
+    returns a bool array for world points; `step` is the sampling interval, metres."""
+    d = math.hypot(x1 - x0, y1 - y0)
+    keep = d - clearance
+    if keep <= 0:
+        return True
+    t = np.arange(0.0, keep, max(step, 1e-3)) / d
+    return not bool(np.any(blocked(x0 + t * (x1 - x0), y0 + t * (y1 - y0))))
+
+
+def blocked_on(occupancy):
+    """`blocked(xs, ys)` for `line_of_sight` on an occupancy map: occupied cells (unknown and
+    off-map cells are not blocked: the object's far side is never seen)."""
+    from wmnav_plan.perception.occupancy import OCCUPIED
+
+    def blocked(xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        if occupancy.state.size == 0:
+            return np.zeros(len(xs), bool)
+        i, j = occupancy.cells(xs, ys)
+        h, w = occupancy.shape
+        inb = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+        out = np.zeros(len(xs), bool)
+        out[inb] = occupancy.state[i[inb], j[inb]] == OCCUPIED
+        return out
+
+    return blocked
+
+
+def in_success_region(memory: GoalMemory, pose: Pose2D, occupancy) -> bool:
+    """The stop rule: the target has been seen from close by, and it is within
+    stop_distance of the pose and in line of sight."""
+    t = memory.target
+    if t is None:
+        return False
+    cfg = memory.config
+    if t.best_range > cfg.verify_distance:
+        return False
+    gx, gy = t.point
+    if math.hypot(gx - pose.x, gy - pose.y) > cfg.stop_distance:
+        return False
+    return line_of_sight(blocked_on(occupancy), pose.x, pose.y, gx, gy, cfg.los_clearance,
+                         0.5 * occupancy.resolution)

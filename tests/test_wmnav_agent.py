@@ -1,0 +1,382 @@
+"""The WMNav agent's decisions on synthetic panoramas with a scripted VLM (no simulator):
+the preset table, direction choice through the CVM, goal clusters and the stop rule,
+turn-around, the goal stage's entry and exit, the shared detector, fallbacks."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_navigability import make_view
+
+from wmnav_plan.control.drive import ExecutionReport, PolarAction
+from wmnav_plan.interfaces import CameraSpec, Panorama, Pose2D, VLMReply
+from wmnav_plan.vocabulary import PANORAMA_HEADINGS_DEG
+from wmnav_plan.perception.occupancy import OccupancyMap
+from wmnav_plan.policy.goal_memory import GoalMemory, GoalMemoryConfig, in_success_region, line_of_sight
+from wmnav_plan.policy.presets import PAPER_TABLE2, WMNAV_PRESETS, build_agent, wmnav_config
+
+SPEC = CameraSpec(width=160, height=120)
+ANGLES = [int(a) for a in PANORAMA_HEADINGS_DEG]
+
+
+# -- the preset table ----------------------------------------------------------------------
+def test_presets_are_the_papers_table_2_rows():
+    table = {p: (c.memory, c.subtask, c.two_stage) for p, c in WMNAV_PRESETS.items()}
+    assert table == {
+        "a": ("none", False, False),        # no memory, no SD, no TAP
+        "b": ("none", True, False),         # no memory + SD
+        "c": ("text_image", True, False),   # text-image memory + SD
+        "d": ("cvm", False, False),         # CVM
+        "e": ("cvm", True, False),          # CVM + SD
+        "f": ("cvm", True, True),           # CVM + SD + TAP (WMNav)
+        "g": ("cvm", True, True),           # f + our additions
+    }
+    assert all(WMNAV_PRESETS[p].frontier_weight == 0 for p in "abcdef")
+    assert WMNAV_PRESETS["g"].frontier_weight > 0
+    assert set(PAPER_TABLE2) == set("abcdef") and PAPER_TABLE2["f"] == (72.2, 33.3)
+
+
+def test_preset_configs_are_independent_copies():
+    a = wmnav_config("f")
+    a.cvm = replace(a.cvm, effective_range=1.0)
+    assert WMNAV_PRESETS["f"].cvm.effective_range == 3.0
+
+
+# -- a scripted VLM and a stack without a simulator ------------------------------------------
+class ScriptedVLM:
+    """Replies from per-task functions of (request, call index); records every request."""
+
+    name = "scripted"
+
+    def __init__(self, **tasks) -> None:
+        self.tasks = tasks
+        self.requests = []
+
+    def complete(self, request):
+        n = sum(r.task == request.task for r in self.requests)
+        self.requests.append(request)
+        answer = self.tasks[request.task](request, n)
+        return VLMReply(answer if isinstance(answer, str) else json.dumps(answer))
+
+    def count(self, task: str) -> int:
+        return sum(r.task == task for r in self.requests)
+
+
+def predict(scores_per_call):
+    """A predict script: the k-th call gets scores_per_call[min(k, last)]."""
+    def reply(_req, k):
+        s = scores_per_call[min(k, len(scores_per_call) - 1)]
+        return {"directions": [{"angle": a, "score": v, "explanation": f"view {a}"} for a, v in zip(ANGLES, s)]}
+    return reply
+
+
+def always(value):
+    return lambda _req, _k: value
+
+
+def wall_box(heading_deg: float, d: float) -> tuple[float, float, float, float, float]:
+    """An axis-aligned 2 m high box across the view at `heading_deg` (a multiple of 30 deg
+    near an axis is enough for these tests), `d` metres ahead."""
+    c, s = math.cos(math.radians(heading_deg)), math.sin(math.radians(heading_deg))
+    if abs(c) >= abs(s):
+        x = math.copysign(d, c)
+        return (min(x, x + math.copysign(0.3, c)), -6.0, max(x, x + math.copysign(0.3, c)), 6.0, 2.0)
+    y = math.copysign(d, s)
+    return (-6.0, min(y, y + math.copysign(0.3, s)), 6.0, max(y, y + math.copysign(0.3, s)), 2.0)
+
+
+class FakeStack:
+    """NavStack's surface for an agent: a fixed panorama, a pose that moves by the executed
+    action when `move` is set, an empty occupancy map, and a log of the actions."""
+
+    def __init__(self, walls=None, pose=Pose2D(0.0, 0.0, 0.0), move=False) -> None:
+        """walls: per view, the distance of a wall across it (None: open floor)."""
+        walls = walls or [None] * 6
+        self.views = tuple(make_view(SPEC, math.radians(h), **({} if w is None else {"boxes": (wall_box(h, w),)}))
+                           for h, w in zip(PANORAMA_HEADINGS_DEG, walls))
+        self.pose = pose
+        self.move = move
+        self.occupancy = OccupancyMap()
+        self.actions: list[PolarAction] = []
+
+    def observe(self) -> Panorama:
+        return Panorama(self.views, 0.0)
+
+    def execute(self, action: PolarAction) -> ExecutionReport:
+        self.actions.append(action)
+        p = self.pose
+        a = p.yaw + action.theta
+        goal = (p.x + action.r * math.cos(a), p.y + action.r * math.sin(a))
+        if self.move:
+            self.pose = Pose2D(goal[0], goal[1], a)
+        return ExecutionReport("fake", action, goal, reached=True, reason="reached")
+
+
+def agent_for(preset, vlm, stack, detector="vlm", **over):
+    a = build_agent("wmnav", vlm, preset=preset, detector=detector)
+    if over:
+        a.config = replace(a.config, **over)
+    a.reset("bed", stack)
+    return a
+
+
+def explore_first(req, _k):
+    return {"action": 1, "reason": "first marker"}
+
+
+def bearing_deg(action: PolarAction) -> float:
+    return math.degrees(action.theta) % 360
+
+
+def in_view(action: PolarAction, heading_deg: float, half=0.75 * 79) -> bool:
+    return abs((bearing_deg(action) - heading_deg + 180) % 360 - 180) <= half
+
+
+# -- direction choice ------------------------------------------------------------------------
+def test_direction_follows_the_cvm_where_raw_scores_disagree():
+    """Step 1 scores direction 0 at 2 and 3 at 8; step 2 scores 0 at 8 and 3 at 7. The CVM
+    keeps direction 0 at 2 (min fusion), so WMNav (d) goes to 3; without memory (a) to 0."""
+    scores = [[2, 1, 1, 8, 1, 1], [8, 1, 1, 7, 1, 1]]
+    chosen = {}
+    for preset in ("d", "a"):
+        vlm = ScriptedVLM(predict=predict(scores), explore_action=explore_first, stop=always({"stop": False}))
+        stack = FakeStack()
+        agent = agent_for(preset, vlm, stack)
+        agent.step()
+        rec = agent.step()
+        chosen[preset] = rec.direction
+        assert in_view(stack.actions[-1], ANGLES[rec.direction])
+        if preset == "d":
+            assert rec.cvm_values[0] == pytest.approx(2.0) and rec.cvm_values[3] == pytest.approx(7.0)
+    assert chosen == {"d": 3, "a": 0}
+
+
+def test_a_direction_showing_the_goal_is_chosen_after_earlier_low_scores():
+    scores = [[0, 0, 5, 0, 0, 0], [0, 10, 5, 0, 0, 0]]
+    vlm = ScriptedVLM(predict=predict(scores), explore_action=explore_first, stop=always({"stop": False}),
+                      plan=always({"subtask": "go to the bed", "goal_flag": False}))
+    agent = agent_for("e", vlm, FakeStack())
+    assert agent.step().direction == 2
+    rec = agent.step()
+    assert rec.direction == 1 and rec.cvm_values[1] == pytest.approx(10.0)
+
+
+def test_every_direction_blocked_takes_the_raw_best():
+    vlm = ScriptedVLM(predict=predict([[1, 2, 6, 3, 1, 1]]), explore_action=explore_first,
+                      stop=always({"stop": False}))
+    stack = FakeStack(walls=[0.3] * 6)  # a wall right in front of every view: no navigable area
+    rec = agent_for("d", vlm, stack).step()
+    assert rec.direction == 2
+    assert rec.stage == "explore"
+
+
+def test_memory_none_masks_directions_without_floor():
+    vlm = ScriptedVLM(predict=predict([[9, 1, 1, 1, 1, 5]]), explore_action=explore_first,
+                      stop=always({"stop": False}))
+    stack = FakeStack(walls=[0.3, None, None, None, None, None])
+    assert agent_for("a", vlm, stack).step().direction == 5
+
+
+# -- exploration stage -----------------------------------------------------------------------
+def test_turn_around_proposes_on_a_view_facing_away():
+    """ReasonVLM answers 0 on the chosen view: the move is proposed on the best view at least
+    120 degrees away (a rotation in place would see the same six directions again)."""
+    def explore(req, k):
+        return {"action": 0 if k == 0 else 1, "reason": "script"}
+    vlm = ScriptedVLM(predict=predict([[9, 8, 1, 1, 1, 1]]), explore_action=explore, stop=always({"stop": False}))
+    stack = FakeStack()
+    agent = agent_for("d", vlm, stack)
+    agent.since_turnaround = 5
+    rec = agent.step()
+    assert rec.turned_around and vlm.count("explore_action") == 2
+    assert rec.direction in (2, 3, 4)  # >= 120 deg from direction 0 (30 deg): 150, 210, 270
+    assert stack.actions[-1].r > 0.5 and in_view(stack.actions[-1], ANGLES[rec.direction])
+    assert abs((bearing_deg(stack.actions[-1]) - 30 + 180) % 360 - 180) > 60
+
+
+def test_unparsable_explore_reply_is_the_fallback_forward_move():
+    vlm = ScriptedVLM(predict=predict([[1, 9, 1, 1, 1, 1]]), explore_action=always("no idea, sorry"),
+                      stop=always({"stop": False}))
+    stack = FakeStack()
+    agent_for("d", vlm, stack).step()
+    a = stack.actions[-1]
+    assert a.r == pytest.approx(0.2) and a.theta == pytest.approx(math.radians(90))
+
+
+# -- goal stage and stop ---------------------------------------------------------------------
+def goal_scripts(goal_reply):
+    return dict(predict=predict([[1, 10, 1, 1, 1, 1]]), explore_action=explore_first,
+                plan=always({"subtask": "go to the bed", "goal_flag": True}), goal_action=goal_reply)
+
+
+def test_goal_stage_locates_a_cluster_and_approaches_it():
+    vlm = ScriptedVLM(**goal_scripts(always({"action": 3, "reason": "at the bed"})))
+    stack = FakeStack(walls=[None, 3.0, None, None, None, None])
+    agent = agent_for("f", vlm, stack)
+    rec = agent.step()
+    assert rec.stage == "goal" and rec.goal_flag and len(rec.goal_clusters) == 1
+    gx, gy = rec.goal_point
+    c3 = next(c for c in rec.candidates if c["number"] == 3)  # the goal point is marker 3's end point
+    assert (gx, gy) == pytest.approx((c3["r"] * math.cos(c3["theta"]), c3["r"] * math.sin(c3["theta"])))
+    assert 2.9 < gy < 3.1  # on the wall 3 m along +y (direction 90)
+    a = stack.actions[-1]  # seen only from afar: approached to the standoff distance first
+    assert a.r == pytest.approx(math.hypot(gx, gy) - agent.config.goal.standoff) and not rec.stop
+
+
+def test_goal_reply_zero_clears_the_flag_and_drops_clusters_in_view():
+    def goal(req, k):
+        return {"action": 3 if k == 0 else 0, "reason": "script"}
+    vlm = ScriptedVLM(**goal_scripts(goal))
+    stack = FakeStack(walls=[None, 3.0, None, None, None, None])
+    agent = agent_for("f", vlm, stack)
+    agent.step()
+    assert len(agent.goals.clusters) == 1
+    rec = agent.step()  # GoalVLM now says "not really there" on the same view
+    assert not rec.goal_flag and rec.stage == "explore"
+    assert agent.goals.clusters == [] and agent.goals.dropped == 1
+    assert vlm.count("explore_action") == 1
+
+
+def central_marker(req, _k):
+    """GoalVLM: the marker nearest the image's centre column."""
+    img = req.images[0]
+    m = min((m for m in img.markers if m.number >= 1), key=lambda m: abs(m.u - img.rgb.shape[1] / 2))
+    return {"action": m.number, "reason": "at the bed"}
+
+
+def test_stop_only_inside_the_success_region_on_a_fresh_sighting():
+    vlm = ScriptedVLM(**goal_scripts(central_marker))
+    stack = FakeStack(walls=[None, 3.0, None, None, None, None])
+    agent = agent_for("f", vlm, stack)
+    rec = agent.step()  # located 3 m along +y, and approached
+    assert not rec.stop and rec.stage == "goal"
+    gx, gy = rec.goal_point
+    assert gy == pytest.approx(3.0, abs=0.1)
+    # the robot arrives 1.2 m short: it looks again (a fresh sighting) but is outside the region
+    stack.pose = Pose2D(gx, gy - 1.2, 0.0)
+    stack.views = FakeStack(walls=[None, 1.2, None, None, None, None]).views
+    rec = agent.step()
+    assert not rec.stop and vlm.count("goal_action") == 2
+    assert not in_success_region(agent.goals, stack.pose, stack.occupancy)
+    # 0.6 m short, the fresh sighting puts it inside the success region: stop
+    stack.pose = Pose2D(gx, gy - 0.6, 0.0)
+    stack.views = FakeStack(walls=[None, 0.6, None, None, None, None]).views
+    rec = agent.step()
+    assert rec.stop and rec.stop_reason == "in_success_region"
+    # that close the camera sees no floor before the bed: no markers to ask about, and the
+    # close sighting from 1.2 m is what the stop rests on
+    assert vlm.count("goal_action") == 2 and vlm.count("explore_action") == 0
+    assert len(agent.goals.clusters) == 1 and len(agent.goals.clusters[0].points) == 2
+
+
+def test_a_wrong_far_sighting_is_not_stopped_at():
+    """Located wrongly from afar: arriving at the point, the fresh look does not see the goal
+    there (GoalVLM answers 0), so the cluster is dropped instead of stopped at."""
+    def goal(req, k):
+        return central_marker(req, k) if k == 0 else {"action": 0, "reason": "no bed here"}
+    vlm = ScriptedVLM(**goal_scripts(goal))
+    stack = FakeStack(walls=[None, 3.0, None, None, None, None])
+    agent = agent_for("f", vlm, stack)
+    gx, gy = agent.step().goal_point
+    stack.pose = Pose2D(gx, gy - 0.5, 0.0)
+    rec = agent.step()
+    assert not rec.stop and agent.goals.clusters == [] and agent.goals.dropped == 1
+
+
+def test_success_region_needs_line_of_sight():
+    occ = OccupancyMap.from_layout(np.zeros((80, 80), np.int8), (-2.0, -2.0))
+    mem = GoalMemory(GoalMemoryConfig())
+    mem.add((0.7, 0.0), step=0)
+    assert in_success_region(mem, Pose2D(0.0, 0.0, 0.0), occ)
+    state = np.zeros((80, 80), np.int8)
+    state[30:50, 46:48] = 1  # a wall between the robot (cell 40, 40) and the goal point (cell 40, 54)
+    occ = OccupancyMap.from_layout(state, (-2.0, -2.0))
+    assert not in_success_region(mem, Pose2D(0.0, 0.0, 0.0), occ)
+
+
+def test_line_of_sight_ignores_the_object_itself():
+    def blocked(xs, ys):
+        return xs > 0.9
+    assert line_of_sight(blocked, 0, 0, 1.0, 0, clearance=0.3, step=0.01)
+    assert not line_of_sight(blocked, 0, 0, 1.5, 0, clearance=0.3, step=0.01)
+
+
+def test_goal_clusters_keep_instances_apart():
+    mem = GoalMemory(GoalMemoryConfig(merge_radius=1.0))
+    mem.add((0.0, 3.0), step=1)
+    mem.add((0.2, 3.1), step=2)
+    mem.add((3.0, 0.0), step=3)   # a second chair 4 m away: its own cluster
+    assert len(mem.clusters) == 2
+    assert mem.clusters[0].point == pytest.approx((0.1, 3.05))
+    assert mem.target.point == pytest.approx((3.0, 0.0))  # the latest confirmed
+    # the robot looks at the second chair and the VLM says it is not there: it is dropped
+    assert mem.reject_in_view(Pose2D(0.0, 0.0, 0.0), 0.0, math.radians(39.5), 5.0) == 1
+    assert mem.target.point == pytest.approx((0.1, 3.05))
+    # failed approaches drop a cluster at the limit
+    t = mem.target
+    assert not mem.approach_failed(t) and mem.approach_failed(t)
+    assert mem.target is None and mem.dropped == 2
+
+
+def test_a_failed_approach_is_counted_and_gives_up():
+    """The robot cannot get close (it does not move): after max_failed_approaches the target
+    is dropped and the agent explores again."""
+    def goal(req, k):
+        return {"action": 3 if k == 0 else 0, "reason": "script"}
+    scripts = goal_scripts(goal)
+    scripts["predict"] = predict([[1, 10, 1, 1, 1, 1], [1, 1, 1, 1, 1, 1]])
+    scripts["plan"] = lambda req, k: {"subtask": "go to the bed", "goal_flag": k == 0}
+    vlm = ScriptedVLM(**scripts)
+    stack = FakeStack(walls=[None, 3.0, None, None, None, None])
+    agent = agent_for("f", vlm, stack)
+    agent.step()
+    recs = [agent.step() for _ in range(3)]
+    assert recs[0].stage == "goal" and not recs[0].goal_flag  # approaching without a fresh sighting
+    assert agent.goals.target is None and agent.goals.dropped == 1
+    assert recs[-1].stage == "explore"
+
+
+def test_semantic_detector_flags_the_goal_without_the_vlms_flag():
+    """With the semantic detector the goal flag comes from the camera's goal pixels."""
+    from wmnav_plan.interfaces import SemanticLabel
+
+    vlm = ScriptedVLM(predict=predict([[1, 1, 1, 1, 1, 1]]), explore_action=explore_first,
+                      plan=always({"subtask": "explore", "goal_flag": False}))
+    stack = FakeStack(walls=[None, 2.0, None, None, None, None])
+    v = stack.views[1]
+    sem = np.zeros(v.depth.shape, np.int32)
+    sem[20:60, 60:100] = 7  # the bed on the wall ahead of view 1
+    stack.views = stack.views[:1] + (replace(v, semantic=sem, labels={7: SemanticLabel("object", "bed", "bed|1")}),) \
+        + stack.views[2:]
+    agent = agent_for("f", vlm, stack, detector="semantic")
+    rec = agent.step()
+    assert rec.goal_views == [1] and rec.direction == 1 and rec.goal_flag and rec.stage == "goal"
+    assert vlm.count("goal_action") == 0 and len(agent.goals.clusters) == 1
+
+
+def test_presets_without_the_proposer_ask_the_stop_vlm():
+    vlm = ScriptedVLM(predict=predict([[1, 10, 1, 1, 1, 1]]), explore_action=explore_first,
+                      plan=always({"subtask": "go to the bed", "goal_flag": True}),
+                      stop=always({"stop": True, "reason": "close"}))
+    rec = agent_for("e", vlm, FakeStack()).step()
+    assert rec.stop and rec.stop_reason == "stop_vlm" and vlm.count("goal_action") == 0
+
+
+# -- preset g: the explored layer in the read-back -------------------------------------------
+def test_preset_g_prefers_unexplored_directions_on_equal_scores():
+    vlm = ScriptedVLM(predict=predict([[5, 5, 5, 5, 5, 5]]), explore_action=explore_first,
+                      plan=always({"subtask": "explore", "goal_flag": False}))
+    stack = FakeStack()
+    occ = OccupancyMap.from_layout(np.zeros((200, 200), np.int8), (-5.0, -5.0))
+    ex = occ.explored
+    ex[:, :] = True
+    ex[:, 100:] = False  # x > 0 unexplored
+    ex[:100, :] = True    # except y < 0
+    stack.occupancy = occ
+    rec = agent_for("g", vlm, stack).step()
+    assert rec.direction in (0, 1)  # 30 or 90 degrees: x > 0 or y > 0 with the unexplored cells
+    assert rec.cvm_values[rec.direction] > rec.cvm_values[3]
