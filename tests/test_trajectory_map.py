@@ -21,7 +21,7 @@ from wmnav_plan.vlm.offline import OfflineVLM
 from wmnav_plan.vlm.offline_memory import MemoryMapConfig, adjust_direction, read_map
 from wmnav_plan.vlm.prompts import render
 
-from test_offline_vlm import image, kitchen, mosaic
+from test_offline_vlm import image, kitchen, mosaic, open_far
 
 RES = 0.05
 ANGLES = list(PANORAMA_ANGLES)
@@ -157,7 +157,7 @@ def _predict(vlm: OfflineVLM, images: list[VLMImage], goal: str = "sofa") -> dic
 
 @pytest.mark.parametrize("came_from", [150, 270])
 def test_offline_predict_scores_the_way_back_lower(came_from):
-    tiles = [kitchen()] * 6  # six alike views: only the map tells them apart
+    tiles = [open_far(kitchen())] * 6  # six alike views (a kitchen that goes on): only the map tells them apart
     mos = image(mosaic(tiles))
     vlm = OfflineVLM()
     base = {d["angle"]: d for d in _predict(vlm, [mos])["directions"]}
