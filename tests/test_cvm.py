@@ -239,6 +239,6 @@ def test_full_panorama_at_both_sizes_updates_and_reads_back():
         cvm.update(areas, scores)
         reads.append(np.asarray(cvm.read(areas), dtype=float))
     for r in reads:
-        assert np.all((r > min(scores)) & (r < max(scores)))  # neighbours' shared areas are averaged
+        np.testing.assert_allclose(r, scores)  # each direction reads back its own part only
         assert np.array_equal(np.argsort(r), np.argsort(scores))
     assert np.allclose(reads[0], reads[1], atol=0.05)
