@@ -1,17 +1,17 @@
 """The WMNav agent: PredictVLM as a world model, the curiosity value map as memory, PlanVLM's
 subtasks, the two-stage action proposer - each decision executed on the robot.
 
-One `step()`: panorama -> PredictVLM
-scores six directions -> memory picks a direction (CVM: fusion and read-back as the paper
-describes, world_model.cvm; none: the raw scores; text-image: the scores of a prompt that
-carries the history and a top-down map of the travelled path, policy.trajectory_map) -> PlanVLM turns the chosen view, the previous
+One `step()`: panorama -> PredictVLM scores six directions -> memory picks a direction (CVM:
+fusion and read-back as the paper describes, world_model.cvm; none: the raw scores;
+text-image: the scores of a prompt that carries the history and a top-down map of the
+travelled path, policy.trajectory_map) -> near a located goal, a second look at it (and the
+stop, once it is inside the success region) -> PlanVLM turns the chosen view, the previous
 subtask and the explanation into a new subtask and a goal flag -> with the flag, the goal
 detector locates the goal (detector "vlm": GoalVLM picks the dense-ray marker on it, as WMNav;
-"semantic": the camera's goal pixels) into per-instance clusters (policy.goal_memory) and
-the robot approaches the target cluster until, seen again from close by, it is inside the
-success region (the stop); without it,
-ReasonVLM picks an exploration marker (0 = turn around: the move is then proposed on the best
-view facing away, so the robot really turns).
+"semantic": the camera's goal pixels) into per-instance clusters (policy.goal_memory) and the
+robot approaches the target cluster; without it, ReasonVLM picks an exploration marker (0 =
+turn around: the move is then proposed on the best view facing away, so the robot really
+turns).
 Ablations (paper Table 2, policy.presets): memory none/text_image/cvm; subtask decomposition
 off (no PlanVLM: the flag is the detector's sighting in the chosen direction, the subtask the
 bare goal); two-stage proposer off (exploration markers only; a stopping VLM decides each step
