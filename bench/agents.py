@@ -1,4 +1,5 @@
-"""Agents compared on ObjectNav episodes of the shared ProcTHOR houses (or a dataset file):
+"""Agents compared on ObjectNav episodes of the shared ProcTHOR houses (the 8 shipped with
+wmnav_sim where ../shared is absent), or of a dataset file:
 WMNav (preset f), preset a, frontier and random exploration, all on the pybullet robot with
 the EKF pose and the optimising executor, the offline VLM for the VLM agents.
 
@@ -33,8 +34,10 @@ def make_dataset(limit: int, seed: int, per_house: int):
     from wmnav_sim.episodes.generate import EpisodeConfig, generate_episodes
     from wmnav_sim.house.io import HouseError, load_house
 
+    from wmnav_sim.house.shipped import shipped_dir
+
     houses = []
-    for f in sorted(SHARED.glob("*.json")):
+    for f in sorted((SHARED if SHARED.is_dir() else shipped_dir()).glob("*.json")):
         try:
             houses.append((f"procthor/{f.name}", load_house(f)))
         except HouseError:

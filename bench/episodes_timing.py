@@ -3,7 +3,7 @@
     python bench/episodes_timing.py [--generated N] [--procthor N] [--per-house K] [--seed S]
 
 Uses generated houses when `wmnav_sim.house.generator` exists and the shared ProcTHOR houses
-(/work/shared/procthor/houses) when the importer (`wmnav_sim.house.procthor`) exists.
+(/work/shared/procthor/houses; else the 8 shipped with wmnav_sim) when the importer (`wmnav_sim.house.procthor`) exists.
 Per house it times loading/generating the house and `generate_episodes` (nav grid, goal
 regions, view points, sampling), then prints medians and the 90th percentiles, seconds.
 """
@@ -69,7 +69,9 @@ def main() -> None:
     if _have("wmnav_sim.house.generator") and args.generated > 0:
         _bench("generated", lambda s: (gen_scene_id(s), generated_house(s)), list(range(args.generated)), config)
         ran = True
-    files = sorted(PROCTHOR.glob("h*.json"))[:args.procthor]
+    from wmnav_sim.house.shipped import shipped_dir
+
+    files = sorted((PROCTHOR if PROCTHOR.is_dir() else shipped_dir()).glob("h*.json"))[:args.procthor]
     if _have("wmnav_sim.house.procthor") and files:
         _bench("procthor", lambda p: (p.name, load_house(p)), files, config)
         ran = True

@@ -33,15 +33,17 @@ from wmnav_plan.planning.grid_search import shortest_path_length
 from wmnav_sim.env import SIM_PRESETS, SimEnv
 from wmnav_sim.house.generator import generate_house
 from wmnav_sim.house.io import HouseError, load_house
+from wmnav_sim.house.shipped import shipped_dir
 from wmnav_sim.house.navgrid import build_navgrid
 from wmnav_sim.world.sensors import PoseFixConfig
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "procthor" / "houses"
+"""The 60 shared ProcTHOR houses; where absent, the 8 shipped with wmnav_sim."""
 
 
 def houses(n_gen: int, n_procthor: int):
     out = [generate_house(s) for s in range(n_gen)]
-    files = sorted(SHARED.glob("*.json"))[: 3 * n_procthor] if SHARED.is_dir() else []
+    files = sorted((SHARED if SHARED.is_dir() else shipped_dir()).glob("*.json"))[: 3 * n_procthor]
     for f in files:
         if len([h for h in out if h.id.startswith("h")]) >= n_procthor:
             break

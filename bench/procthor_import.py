@@ -18,6 +18,7 @@ from pathlib import Path
 
 from wmnav_sim.house.model import GOAL_CATEGORIES, HouseError
 from wmnav_sim.house.procthor import import_procthor_with_report
+from wmnav_sim.house.shipped import shipped_dir
 
 DEFAULT_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "procthor" / "houses"
 SHORT = {"chair": "ch", "bed": "bd", "plant": "pl", "toilet": "to", "tv_monitor": "tv", "sofa": "so"}
@@ -25,7 +26,9 @@ SHORT = {"chair": "ch", "bed": "bd", "plant": "pl", "toilet": "to", "tv_monitor"
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--houses", type=Path, default=DEFAULT_DIR, help="directory of ProcTHOR house JSON files")
+    ap.add_argument("--houses", type=Path, default=DEFAULT_DIR if DEFAULT_DIR.is_dir() else shipped_dir(),
+                    help="directory of ProcTHOR house JSON files (default: the 60 shared houses, else the 8 "
+                         "shipped with wmnav_sim)")
     ap.add_argument("--repeat", type=int, default=3, help="timing runs per house (best is kept)")
     args = ap.parse_args()
     files = sorted(args.houses.glob("*.json"))

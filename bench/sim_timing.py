@@ -29,7 +29,6 @@ from wmnav_plan.interfaces import CameraSpec, VelocityCommand
 from wmnav_sim.env import SimConfig, SimEnv
 from wmnav_sim.world.demo_house import demo_house
 
-PROCTHOR_HOUSE = Path(__file__).resolve().parents[1].parent / "shared" / "procthor" / "houses" / "h0000.json"
 SIZES = ((320, 240), (640, 480))
 
 
@@ -41,12 +40,11 @@ def _houses() -> list[tuple[str, object]]:
     except ImportError:
         print("generator not available; skipping the generated house", file=sys.stderr)
     houses.append(("demo", demo_house()))
-    if PROCTHOR_HOUSE.exists():
-        try:
-            from wmnav_sim.house.io import load_house
-            houses.append(("procthor_" + PROCTHOR_HOUSE.stem, load_house(PROCTHOR_HOUSE)))
-        except Exception as e:  # noqa: BLE001 - report and go on without it
-            print(f"ProcTHOR house not loaded: {e}", file=sys.stderr)
+    try:
+        from wmnav_sim.house.io import load_house
+        houses.append(("procthor_h0000", load_house("procthor:h0000")))  # shipped with wmnav_sim
+    except Exception as e:  # noqa: BLE001 - report and go on without it
+        print(f"ProcTHOR house not loaded: {e}", file=sys.stderr)
     return houses
 
 

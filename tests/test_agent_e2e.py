@@ -4,7 +4,6 @@ the offline VLM as the VLM. Slow (tens of seconds), run in CI too."""
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 
@@ -13,7 +12,6 @@ from wmnav_plan.interfaces import CameraSpec
 from wmnav_plan.policy.presets import WMNAV_PRESETS, build_agent
 from wmnav_plan.vlm.offline import OfflineVLM
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "procthor" / "houses"
 pytestmark = pytest.mark.slow
 
 
@@ -44,11 +42,10 @@ def test_wmnav_finds_the_goal_in_a_small_generated_house(env):
     assert res.trace.records[-1].stop and any(r.stage == "goal" for r in res.trace.records)
 
 
-@pytest.mark.skipif(not SHARED.is_dir(), reason="shared ProcTHOR houses not found")
 def test_wmnav_finds_the_goal_in_a_procthor_house(env):
     from wmnav_sim.house.io import load_house
 
-    house = load_house(SHARED / "h0000.json")
+    house = load_house("procthor:h0000")  # shipped with wmnav_sim
     res = _run(env, house, "bed")
     m = res.metrics
     assert m["success"], m

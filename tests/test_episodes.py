@@ -18,7 +18,7 @@ from wmnav_sim.episodes.frames import (habitat_quat_to_yaw, habitat_to_world, qu
 from wmnav_sim.episodes.generate import EpisodeConfig, generate_episodes
 from wmnav_sim.episodes.habitat_format import dataset_bytes, dataset_to_dict, load_dataset, save_dataset
 from wmnav_sim.episodes.measures import HouseGoals, MeasureConfig, measure_config_for
-from wmnav_sim.episodes.model import EpisodeError, goals_key
+from wmnav_sim.episodes.model import EpisodeError
 from wmnav_sim.episodes.scenes import file_scene_id, resolve_scene
 from wmnav_sim.house.io import save_house
 from wmnav_sim.house.model import House, HouseError, HouseObject
@@ -79,13 +79,15 @@ def test_file_has_all_habitat_keys_and_types(dataset, house, tmp_path):
     path = tmp_path / "eps.json.gz"
     save_dataset(dataset, path)
     d = json.loads(gzip.decompress(path.read_bytes()))
-    assert set(d) == {"episodes", "goals_by_category", "category_to_task_category_id", "wmnav"}
+    assert set(d) == {"episodes", "goals_by_category", "category_to_task_category_id",
+                      "category_to_scene_annotation_category_id", "wmnav"}
     assert d["wmnav"]["format"] == "wmnav-objectnav" and "frame" in d["wmnav"]
     assert d["wmnav"]["meta"]["config"]["seed"] == 7
     hg = HouseGoals(house)
     g = hg.grid
     for e in d["episodes"]:
-        assert set(e) == {"episode_id", "scene_id", "start_position", "start_rotation", "object_category", "info"}
+        assert set(e) == {"episode_id", "scene_id", "start_position", "start_rotation", "object_category", "goals",
+                          "info"}
         assert isinstance(e["episode_id"], str) and e["scene_id"] == "houses/three.json"
         assert len(e["start_position"]) == 3 and e["start_position"][1] == 0.0
         q = e["start_rotation"]
@@ -94,8 +96,8 @@ def test_file_has_all_habitat_keys_and_types(dataset, house, tmp_path):
         x, y, _ = habitat_to_world(e["start_position"])
         assert g.is_navigable(x, y) and hg.component[g.to_cell(x, y)]
         assert set(e["info"]) == {"geodesic_distance", "euclidean_distance", "closest_goal_object_id"}
-        assert goals_key(e["scene_id"], e["object_category"]) in d["goals_by_category"]
-    assert set(d["goals_by_category"]) == {"houses/three.json_chair", "houses/three.json_bed", "houses/three.json_sofa"}
+        assert f"three.json_{e['object_category']}" in d["goals_by_category"]  # Habitat's key: the base name
+    assert set(d["goals_by_category"]) == {"three.json_chair", "three.json_bed", "three.json_sofa"}
     objs = {o.id: o for o in house.objects}
     for key, goals in d["goals_by_category"].items():
         for goal in goals:
@@ -117,7 +119,7 @@ def test_file_has_all_habitat_keys_and_types(dataset, house, tmp_path):
                 yaw = habitat_quat_to_yaw(vp["agent_state"]["rotation"])
                 to_obj = math.atan2(o.center[1] - vy, o.center[0] - vx)
                 assert abs(math.remainder(yaw - to_obj, 2 * math.pi)) < 1e-6
-    chair = d["goals_by_category"]["houses/three.json_chair"][0]
+    chair = d["goals_by_category"]["three.json_chair"][0]
     assert chair["object_name"] == "ArmChair"
 
 
@@ -357,13 +359,56 @@ def test_generated_houses_if_generator_exists(tmp_path):
                 e.geodesic_distance, abs=1e-5)
 
 
-def test_procthor_houses_if_importer_exists(tmp_path):
-    pytest.importorskip("wmnav_sim.house.procthor")
-    src = Path("/work/shared/procthor/houses/h0003.json")
-    if not src.exists():
-        pytest.skip("shared ProcTHOR houses not present")
+def test_procthor_houses_by_name(tmp_path, capsys):
+    """Shipped ProcTHOR houses by name: "procthor:h0003" for one, "procthor:" for all; the scene
+    ids stay names, so the file resolves wherever it is moved."""
     out = tmp_path / "p.json.gz"
-    assert _run(["--houses", str(src), "--per-house", "4", "--out", str(out)]) == 0
+    assert _run(["--houses", "procthor:h0003", "--per-house", "4", "--out", str(out)]) == 0
     ds = load_dataset(out)
-    assert len(ds.episodes) == 4
+    assert len(ds.episodes) == 4 and ds.scene_ids() == ["procthor:h0003"]
     assert resolve_scene(ds.episodes[0].scene_id, out).id == "h0003"
+    assert resolve_scene("procthor:h0003", tmp_path / "elsewhere" / "x.json.gz").id == "h0003"
+    from wmnav_sim.house.shipped import shipped_names
+
+    every = tmp_path / "all.json.gz"
+    assert _run(["--houses", "procthor:", "procthor:h0003", "--per-house", "1", "--out", str(every)]) == 0
+    assert load_dataset(every).scene_ids() == [f"procthor:{n}" for n in shipped_names()]
+    assert _run(["--houses", "procthor:h9999", "--out", str(every)]) == 2
+    assert "no such shipped house" in _one_error_line(capsys)
+
+
+def _sealed_procthor(path: Path) -> Path:
+    """A valid ProcTHOR house whose only goal (a bed) is walled off from the start."""
+    from test_procthor import crafted
+
+    d = crafted(door=False)
+    d["objects"] = [o for o in d["objects"] if o["id"] != "3|0"]
+    path.write_text(json.dumps(d))
+    return path
+
+
+def test_named_house_without_reachable_goal_is_skipped_like_in_a_directory(house, tmp_path, capsys):
+    """Users glob: `--houses a.json b.json` skips (and lists) a valid house without a reachable
+    goal, as the directory form does; a malformed or missing named file is still exit 2."""
+    hdir = tmp_path / "houses"
+    hdir.mkdir()
+    save_house(house, hdir / "good.json")
+    _sealed_procthor(hdir / "sealed.json")
+    named, in_dir = tmp_path / "named.json.gz", tmp_path / "dir.json.gz"
+    assert _run(["--houses", str(hdir / "good.json"), str(hdir / "sealed.json"), "--per-house", "2",
+                 "--out", str(named)]) == 0
+    captured = capsys.readouterr()
+    assert "warning: skipping houses/sealed.json" in captured.err and "no reachable goal" in captured.err
+    assert "from 1 of 2 houses" in captured.out
+    assert _run(["--houses", str(hdir), "--per-house", "2", "--out", str(in_dir)]) == 0
+    capsys.readouterr()
+    a, b = load_dataset(named), load_dataset(in_dir)
+    assert a.skipped.keys() == b.skipped.keys() == {"houses/sealed.json"}
+    assert [e.start for e in a.episodes] == [e.start for e in b.episodes]
+    # only that house: nothing to write, exit 2; a malformed or missing named file: exit 2
+    assert _run(["--houses", str(hdir / "sealed.json"), "--out", str(named)]) == 2
+    assert "no reachable goal in any of the 1 house(s)" in _one_error_line(capsys)
+    (hdir / "broken.json").write_text("[1, 2")
+    for bad in (hdir / "broken.json", hdir / "missing.json"):
+        assert _run(["--houses", str(hdir / "good.json"), str(bad), "--out", str(named)]) == 2
+        assert bad.name in _one_error_line(capsys)

@@ -159,16 +159,28 @@ def test_priors_table_is_complete_and_commonsense():
     assert "ProcTHOR" in prov["source"] and prov["date"] and prov["rooms_per_type"]["bedroom"] > 0
 
 
-def test_packaged_priors_are_what_make_priors_computes():
+def test_packaged_priors_are_what_make_priors_computes(tmp_path):
     spec = importlib.util.spec_from_file_location("make_priors", ROOT / "bench" / "make_priors.py")
     make_priors = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(make_priors)
-    if not (make_priors.SHARED / "houses").is_dir():
-        pytest.skip("shared ProcTHOR houses not present")
-    fresh = make_priors.compute(make_priors.SHARED / "houses", make_priors.SHARED / "assets.json")
     packaged = json.loads((VLM_DIR / "data" / "priors.json").read_text())
-    fresh["provenance"].pop("date"), packaged["provenance"].pop("date")
-    assert fresh == packaged
+    packaged["provenance"].pop("date")
+    # always: the computation on the 8 ProcTHOR houses shipped with wmnav_sim (a subset of the
+    # source) gives a table of the same shape and the same most likely room per goal
+    from importlib.resources import files
+
+    data = Path(str(files("wmnav_sim") / "data"))
+    small = make_priors.compute(data / "procthor_houses", data / "procthor_assets.json")
+    assert small.keys() == packaged.keys() and small["room"].keys() == packaged["room"].keys()
+    assert set(small["object"]) <= set(packaged["object"])
+    (tmp_path / "small.json").write_text(json.dumps(small))
+    assert all(load_priors(tmp_path / "small.json").best_room(g) == load_priors().best_room(g)
+               for g in ("bed", "toilet", "sofa"))
+    # exactly reproducible from the 60 source houses, on machines that have them
+    if (make_priors.SHARED / "houses").is_dir():
+        fresh = make_priors.compute(make_priors.SHARED / "houses", make_priors.SHARED / "assets.json")
+        fresh["provenance"].pop("date")
+        assert fresh == packaged
     assert load_priors().object_support("dresser") == packaged["provenance"]["rooms_with_object"]["dresser"] > 10
 
 

@@ -1,9 +1,11 @@
-"""ProcTHOR importer: crafted houses (always) and the 60 shared ProcTHOR houses (when present)."""
+"""ProcTHOR importer: crafted houses, the ProcTHOR houses shipped with wmnav_sim (always), and
+the 60 shared ProcTHOR houses of our machines (as well, when present)."""
 
 from __future__ import annotations
 
 import copy
 import json
+from importlib.resources import files
 import math
 from pathlib import Path
 
@@ -15,6 +17,7 @@ from wmnav_sim.house.io import house_from_dict, house_to_dict, load_house
 from wmnav_sim.house.validate import validate_house
 from wmnav_sim.house.model import GOAL_CATEGORIES, House, HouseError, HouseObject
 from wmnav_sim.house.navgrid import build_navgrid
+from wmnav_sim.house.shipped import PREFIX, expand_ref, is_shipped_ref, shipped_house_text, shipped_names
 from wmnav_sim.house.procthor import (
     CATEGORY_MAP,
     ImportConfig,
@@ -25,8 +28,7 @@ from wmnav_sim.house.procthor import (
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "procthor"
-HOUSE_FILES = sorted((SHARED / "houses").glob("h*.json")) if SHARED.is_dir() else []
-needs_shared = pytest.mark.skipif(not HOUSE_FILES, reason=f"shared ProcTHOR houses not found at {SHARED}")
+SHARED_FILES = sorted((SHARED / "houses").glob("h*.json")) if SHARED.is_dir() else []
 
 
 # -- a crafted ProcTHOR house: bedroom (x 0-4, z 0-4) and living room (x 4-8) ---------------
@@ -225,28 +227,57 @@ def test_config_is_used():
     assert _back_mid(_obj(h, "2|0")) == pytest.approx((2.0, 0.05))
 
 
-# -- the 60 shared ProcTHOR houses ------------------------------------------------------------
+# -- real ProcTHOR houses: the shipped ones, and the 60 shared ones when present ---------------
 
 @pytest.fixture(scope="module")
 def shared() -> dict[str, tuple[dict, House | HouseError]]:
+    """Raw JSON and the imported house (or the importer's error), by name: every shipped house,
+    plus every shared house when /work/shared is there (names overlap: shared wins, same file)."""
     out: dict[str, tuple[dict, House | HouseError]] = {}
-    for p in HOUSE_FILES:
-        raw = json.loads(p.read_text())
+    refs = [PREFIX + n for n in shipped_names()] + SHARED_FILES
+    for ref in refs:
+        name = str(ref).removeprefix(PREFIX) if is_shipped_ref(ref) else ref.stem
+        raw = json.loads(shipped_house_text(ref) if is_shipped_ref(ref) else ref.read_text())
         try:
-            out[p.stem] = (raw, load_house(p))
+            out[name] = (raw, load_house(ref))
         except HouseError as e:
-            out[p.stem] = (raw, e)
+            out[name] = (raw, e)
     return out
 
 
+def _n(shared) -> int:
+    """Houses that loaded."""
+    return sum(isinstance(h, House) for _r, h in shared.values())
+
+
 def _raw_types(raw: dict) -> set[str]:
-    assets = json.loads((SHARED / "assets.json").read_text())
+    assets = bundled_assets()
     return {assets[o["assetId"]]["objectType"] for o in raw["objects"]}
 
 
-@needs_shared
+def test_shipped_houses_are_the_shared_files_and_carry_their_notice():
+    names = shipped_names()
+    assert len(names) == 8 and "h0007" in names
+    notice = (files("wmnav_sim") / "data" / "procthor_houses" / "NOTICE.md").read_text()
+    assert "Apache License, Version 2.0" in notice and "allenai/procthor" in notice
+    for n in names:
+        if (SHARED / "houses" / f"{n}.json").exists():
+            assert shipped_house_text(PREFIX + n) == (SHARED / "houses" / f"{n}.json").read_text()
+    if (SHARED / "assets.json").exists():
+        assert bundled_assets() == json.loads((SHARED / "assets.json").read_text())
+
+
+def test_shipped_house_names(capsys):
+    h = load_house("procthor:h0007")
+    assert h.id == "h0007" and h.source["procthor"] == "procthor:h0007"
+    for bad, needle in (("procthor:h9999", "no such shipped house"), ("procthor:", "names all")):
+        with pytest.raises(HouseError, match=needle):
+            load_house(bad)
+    assert expand_ref("procthor:") == [PREFIX + n for n in shipped_names()]
+
+
 def test_all_shared_houses_load_or_are_rightly_rejected(shared):
-    assert len(shared) == 60
+    assert len(shared) == (60 if SHARED_FILES else 8)
     goal_types = {t for t, c in CATEGORY_MAP.items() if c in GOAL_CATEGORIES}
     loaded = 0
     for hid, (raw, h) in shared.items():
@@ -261,10 +292,9 @@ def test_all_shared_houses_load_or_are_rightly_rejected(shared):
         comp = grid.component_mask(h.start[0], h.start[1])
         goals = [o for o in h.objects if o.is_goal]
         assert goals and all((grid.within_of_object(o, 1.0) & comp).any() for o in goals), hid
-    assert loaded >= 50
+    assert loaded >= 0.8 * len(shared)
 
 
-@needs_shared
 def test_shared_objects_land_in_their_rooms(shared):
     """ProcTHOR object ids are "<room number>|<k>": the centre must lie in that room's polygon."""
     inside = total = 0
@@ -275,10 +305,9 @@ def test_shared_objects_land_in_their_rooms(shared):
         for o in h.objects:
             total += 1
             inside += rooms[f"room|{o.id.split('|')[0]}"].contains(Point(o.center[:2]))
-    assert total > 1000 and inside / total > 0.99
+    assert total > 15 * _n(shared) and inside / total > 0.99
 
 
-@needs_shared
 def test_shared_beds_sofas_toilets_have_their_back_to_a_wall(shared):
     back_close = front_close = n = 0
     for _raw, h in shared.values():
@@ -293,11 +322,10 @@ def test_shared_beds_sofas_toilets_have_their_back_to_a_wall(shared):
             front = (2 * o.center[0] - back[0], 2 * o.center[1] - back[1])
             back_close += min(l.distance(Point(back)) for l in lines) < 0.03
             front_close += min(l.distance(Point(front)) for l in lines) < 0.03
-    assert n > 150
+    assert n > 2.5 * _n(shared)
     assert back_close / n > 0.95 and front_close / n < 0.05
 
 
-@needs_shared
 def test_shared_doors_cut_both_faces(shared):
     n = 0
     for _raw, h in shared.values():
@@ -315,10 +343,9 @@ def test_shared_doors_cut_both_faces(shared):
                         assert top == d.height
             assert hits == 2, (h.id, d.id)
             n += 1
-    assert n > 150
+    assert n > 2.5 * _n(shared)
 
 
-@needs_shared
 def test_shared_reachable_rooms_match_the_door_graph(shared):
     """Rooms the robot can reach should be those joined to the start's room by doors (furniture
     may cut off a few)."""
@@ -341,10 +368,9 @@ def test_shared_reachable_rooms_match_the_door_graph(shared):
             if (comp & (mask == 1)).any():
                 nav.add(r.id)
         agree += nav == reach
-    assert agree >= total - 4
+    assert agree >= total - max(1, total // 15)
 
 
-@needs_shared
 def test_shared_categories(shared):
     expect = {"Bed": "bed", "Toilet": "toilet", "Sofa": "sofa", "Television": "tv_monitor", "ArmChair": "chair",
               "Chair": "chair", "DiningTable": "table", "Desk": "desk", "CounterTop": "counter", "TVStand": "cabinet",
@@ -359,7 +385,6 @@ def test_shared_categories(shared):
     assert min(o.z_range[0] for o in paintings) > 0.5  # hung on walls, not on the floor
 
 
-@needs_shared
 def test_shared_house_json_round_trip(shared):
     h = shared["h0002"][1]
     assert isinstance(h, House)

@@ -256,9 +256,6 @@ def test_robot_reset_pose(open_env):
 
 
 # -- other house sources -----------------------------------------------------------------------
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "procthor" / "houses"
-
-
 def _other_houses():
     out = []
     try:
@@ -267,9 +264,9 @@ def _other_houses():
         generate_house = None
     if generate_house is not None:
         out += [(f"gen{s}", lambda s=s: generate_house(s)) for s in range(4)]
-    if SHARED.exists():
-        from wmnav_sim.house.io import load_house
-        out += [(f.stem, lambda f=f: load_house(f)) for f in sorted(SHARED.glob("h*.json"))[:4]]
+    from wmnav_sim.house.io import load_house
+    from wmnav_sim.house.shipped import shipped_names
+    out += [(n, lambda n=n: load_house(f"procthor:{n}")) for n in shipped_names()[:4]]
     return out
 
 

@@ -7,9 +7,10 @@ Generated houses use seeds derived from S (numpy SeedSequence(S), N 32-bit words
 scene_id "gen:<seed>"; house files get their path relative to the output file. Bad input
 (a missing or malformed house file given by name, an unknown category, no reachable goal in
 any house, an unwritable output) prints one line to stderr and returns 2. A house that yields
-no episodes, a file found in a directory that cannot be loaded (e.g. a ProcTHOR house the
-importer rejects for having no reachable goal), or a seed the generator fails on, is skipped with a warning line and listed
-under the file's wmnav.skipped. Also runnable as `python -m wmnav_sim.episodes.cli`.
+no episodes, a valid house the ProcTHOR importer rejects for having no reachable goal (named
+or found in a directory alike), any file found in a directory that cannot be loaded, or a
+seed the generator fails on, is skipped with a warning line and listed under the file's
+wmnav.skipped. Also runnable as `python -m wmnav_sim.episodes.cli`.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from wmnav_sim.house.io import load_house
-from wmnav_sim.house.model import GOAL_CATEGORIES, House, HouseError
+from wmnav_sim.house.model import GOAL_CATEGORIES, House, HouseError, NoReachableGoalError
 
 from .generate import EpisodeConfig, generate_episodes
 from .habitat_format import save_dataset
@@ -37,7 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--generate", type=int, metavar="N", help="number of generated houses")
     parser.add_argument("--seed", type=int, default=0, help="seed of house seeds and episode sampling (default 0)")
     parser.add_argument("--houses", nargs="+", metavar="PATH",
-                        help="house JSON files (ours or ProcTHOR) or directories of *.json")
+                        help="house JSON files (ours or ProcTHOR) or directories of *.json; procthor:h0007 names a "
+                             "shipped ProcTHOR house, procthor: all of them")
     parser.add_argument("--per-house", type=int, default=10, metavar="K", help="episodes per house (default 10)")
     parser.add_argument("--categories", nargs="+", metavar="CAT",
                         help=f"goal categories to use (default all: {' '.join(GOAL_CATEGORIES)})")
@@ -89,7 +91,9 @@ def run(args: argparse.Namespace) -> int:
             try:
                 houses.append((file_scene_id(path, out), load_house(path)))
             except HouseError as e:
-                if not in_dir:
+                # a valid house without a reachable goal is skipped whether named or found in a
+                # directory (users glob); a missing or malformed file named on the command line is an error
+                if not in_dir and not isinstance(e, NoReachableGoalError):
                     raise
                 unloadable[file_scene_id(path, out)] = str(e)
         ds = generate_episodes(houses, config)
@@ -110,6 +114,8 @@ def run(args: argparse.Namespace) -> int:
     }
     try:
         save_dataset(ds, out)
+    except EpisodeError as e:
+        return _fail(str(e))
     except OSError as e:
         return _fail(f"{out}: cannot write ({e.strerror or e})")
     total = len(houses) + len(unloadable)

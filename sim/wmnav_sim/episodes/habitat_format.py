@@ -1,13 +1,19 @@
 """ObjectNav episodes files in Habitat's dataset format (json.gz).
 
 Top level: {"episodes": [...], "goals_by_category": {...}, "category_to_task_category_id":
-{...}, "wmnav": {...}}.
+{...}, "category_to_scene_annotation_category_id": {...}, "wmnav": {...}}; habitat-lab 0.3's
+`ObjectNavDatasetV1.from_json` reads it as it is (tests/test_habitat_compat.py checks what it
+reads).
 - episode: episode_id (str), scene_id (str: a house file path relative to the dataset
-  file, or "gen:<seed>"), start_position [x, y, z], start_rotation [x, y, z, w],
-  object_category, info {geodesic_distance, euclidean_distance, closest_goal_object_id}.
-- goals_by_category[f"{scene_id}_{category}"] (the whole scene_id, not Habitat's base
-  name, so keys are unique): list of {position, object_id, object_category, object_name,
-  view_points: [{agent_state: {position, rotation}, iou}]}.
+  file, "procthor:<name>" or "gen:<seed>"), start_position [x, y, z], start_rotation [x, y, z, w],
+  object_category, goals [] (Habitat requires the field; the goals are under
+  goals_by_category), info {geodesic_distance, euclidean_distance, closest_goal_object_id}.
+- goals_by_category[f"{basename(scene_id)}_{category}"] (Habitat's key; a dataset whose
+  scene ids share a base name cannot be written): list of {position, object_id,
+  object_category, object_name, view_points: [{agent_state: {position, rotation}, iou}]}.
+  Version 1 files keyed by the whole scene_id are still read.
+- category_to_task_category_id and category_to_scene_annotation_category_id: the same keys
+  (every goal category) and ids; Habitat asserts the two have the same keys.
 - wmnav: format/version, the frame convention, the goals-key scheme, the generator
   arguments ("meta"), skipped houses and generation notes.
 
@@ -25,6 +31,7 @@ import gzip
 import json
 import math
 import os
+import posixpath
 import zlib
 from pathlib import Path
 from typing import Any
@@ -35,13 +42,13 @@ from .frames import habitat_quat_to_yaw, habitat_to_world, world_to_habitat, yaw
 from .model import Dataset, Episode, EpisodeError, Goal, ViewPoint, goals_key
 
 FORMAT = "wmnav-objectnav"
-VERSION = 1
+VERSION = 2
 FRAME_DOC = {
     "habitat_position": "[x_world, z_world, -y_world]; world is x-y horizontal, z up, metres; floor z = 0",
     "habitat_rotation": "quaternion [x, y, z, w] about habitat +y by phi = yaw - pi/2 "
                         "(yaw radians CCW from world +x; the agent looks along its -z)",
 }
-GOALS_KEY_DOC = "goals_by_category key = f'{scene_id}_{object_category}' (whole scene_id)"
+GOALS_KEY_DOC = "goals_by_category key = f'{basename(scene_id)}_{object_category}' (Habitat's)"
 QUAT_TOL = 1e-3
 """Largest accepted deviation of a rotation's norm from 1."""
 
@@ -63,7 +70,7 @@ def dataset_to_dict(ds: Dataset) -> dict[str, Any]:
     episodes = [{
         "episode_id": e.episode_id, "scene_id": e.scene_id,
         "start_position": _pos(e.start[0], e.start[1]), "start_rotation": _rot(e.start[2]),
-        "object_category": e.object_category,
+        "object_category": e.object_category, "goals": [],
         "info": {"geodesic_distance": _r(e.geodesic_distance, 6), "euclidean_distance": _r(e.euclidean_distance, 6),
                  "closest_goal_object_id": e.closest_goal_object_id},
     } for e in ds.episodes]
@@ -73,13 +80,28 @@ def dataset_to_dict(ds: Dataset) -> dict[str, Any]:
         "view_points": [{"agent_state": {"position": _pos(v.x, v.y), "rotation": _rot(v.yaw)}, "iou": _r(v.iou, 4)}
                         for v in g.view_points],
     } for g in gs] for key, gs in ds.goals.items()}
+    written: dict[str, Any] = {}
+    owner: dict[str, str] = {}
+    for e in ds.episodes:
+        hkey = habitat_goals_key(e.scene_id, e.object_category)
+        if owner.setdefault(hkey, e.scene_id) != e.scene_id:
+            raise EpisodeError(f"scenes {owner[hkey]!r} and {e.scene_id!r} share the base name "
+                               f"{posixpath.basename(e.scene_id)!r}: Habitat's goals keys would collide")
+        written[hkey] = goals[goals_key(e.scene_id, e.object_category)]
+    category_ids = {c: i for i, c in enumerate(GOAL_CATEGORIES)}
     return {
         "episodes": episodes,
-        "goals_by_category": goals,
-        "category_to_task_category_id": {c: i for i, c in enumerate(GOAL_CATEGORIES)},
+        "goals_by_category": written,
+        "category_to_task_category_id": category_ids,
+        "category_to_scene_annotation_category_id": dict(category_ids),
         "wmnav": {"format": FORMAT, "version": VERSION, "frame": FRAME_DOC, "goals_key": GOALS_KEY_DOC,
                   "meta": ds.meta, "skipped": ds.skipped, "notes": ds.notes},
     }
+
+
+def habitat_goals_key(scene_id: str, category: str) -> str:
+    """Habitat's goals_by_category key of an episode: the scene_id's base name and category."""
+    return f"{posixpath.basename(scene_id)}_{category}"
 
 
 def dataset_bytes(ds: Dataset) -> bytes:
@@ -90,7 +112,8 @@ def dataset_bytes(ds: Dataset) -> bytes:
 
 def save_dataset(ds: Dataset, path: str | Path) -> None:
     """Write a dataset to a .json.gz file (atomically: a temporary file renamed into place).
-    Raises OSError if the file cannot be written."""
+    Raises OSError if the file cannot be written, EpisodeError if Habitat's goals keys of two
+    scenes would collide."""
     p = Path(path)
     data = dataset_bytes(ds)
     tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
@@ -218,6 +241,7 @@ def dataset_from_dict(d: Any) -> Dataset:
             raise EpisodeError(f"goals_by_category[{key!r}] must be a list")
         goals[key] = tuple(_goal(g, f"goals_by_category[{key!r}] goal {k}") for k, g in enumerate(gs))
     episodes, seen = [], set()
+    goals_read: dict[str, tuple[Goal, ...]] = {}
     for k, e in enumerate(raw_eps):
         where = f"episode {k}"
         eid = _str(_get(e, "episode_id", where), f"{where} episode_id")
@@ -233,8 +257,13 @@ def dataset_from_dict(d: Any) -> Dataset:
         yaw = _yaw(_get(e, "start_rotation", where), f"{where} start_rotation")
         info = _get(e, "info", where)
         key = goals_key(scene, cat)
-        if key not in goals:
-            raise EpisodeError(f"{where}: no goals_by_category entry {key!r}")
+        hkey = habitat_goals_key(scene, cat)
+        if hkey in goals:  # version 2 (Habitat's key); version 1 keyed by the whole scene_id
+            goals_read[key] = goals[hkey]
+        elif key in goals:
+            goals_read[key] = goals[key]
+        else:
+            raise EpisodeError(f"{where}: no goals_by_category entry {hkey!r}")
         episodes.append(Episode(
             episode_id=eid, scene_id=scene, start=(x, y, yaw), object_category=cat,
             geodesic_distance=_num(_get(info, "geodesic_distance", f"{where} info"), f"{where} geodesic_distance"),
@@ -244,5 +273,5 @@ def dataset_from_dict(d: Any) -> Dataset:
     wm = d.get("wmnav", {})
     if not isinstance(wm, dict):
         raise EpisodeError("'wmnav' must be an object")
-    return Dataset(episodes=episodes, goals=goals, meta=dict(wm.get("meta", {})),
+    return Dataset(episodes=episodes, goals=goals_read, meta=dict(wm.get("meta", {})),
                    skipped=dict(wm.get("skipped", {})), notes=list(wm.get("notes", [])))

@@ -1,7 +1,8 @@
 """Scene ids of episodes and the houses they name.
 
-A scene_id is either "gen:<seed>" (a house from `wmnav_sim.house.generator.generate_house`
-with that integer seed) or a house file path relative to the directory of the episodes
+A scene_id is "gen:<seed>" (a house from `wmnav_sim.house.generator.generate_house` with that
+integer seed), "procthor:<name>" (a ProcTHOR house shipped with wmnav_sim, see
+`wmnav_sim.house.shipped`), or a house file path relative to the directory of the episodes
 file, with "/" separators (our house JSON or ProcTHOR JSON, read by `io.load_house`).
 """
 
@@ -12,6 +13,7 @@ from pathlib import Path
 
 from wmnav_sim.house.io import load_house
 from wmnav_sim.house.model import House, HouseError
+from wmnav_sim.house.shipped import expand_ref, is_shipped_ref
 
 from .model import EpisodeError
 
@@ -34,7 +36,10 @@ def gen_scene_id(seed: int) -> str:
 
 
 def file_scene_id(house_path: str | Path, dataset_path: str | Path) -> str:
-    """scene_id of a house file: its path relative to the dataset file's directory."""
+    """scene_id of a house file: its path relative to the dataset file's directory (a shipped
+    house's "procthor:<name>" as it is)."""
+    if is_shipped_ref(house_path):
+        return str(house_path)
     base = Path(dataset_path).resolve().parent
     return Path(os.path.relpath(Path(house_path).resolve(), base)).as_posix()
 
@@ -49,16 +54,28 @@ def resolve_scene(scene_id: str, dataset_path: str | Path) -> House:
         except ValueError:
             raise EpisodeError(f"scene_id {scene_id!r}: expected gen:<integer seed>") from None
         return generated_house(seed)
+    if is_shipped_ref(scene_id):
+        return load_house(scene_id)
     return load_house(Path(dataset_path).resolve().parent / scene_id)
 
 
-def house_files(paths: list[str | Path]) -> list[tuple[Path, bool]]:
+def house_files(paths: list[str | Path]) -> list[tuple[Path | str, bool]]:
     """House files from file paths and directories (their *.json, sorted by name), in the
-    order given, each with whether it was found in a directory; duplicates dropped. Raises
-    HouseError for a missing path or a directory without *.json."""
-    out: list[tuple[Path, bool]] = []
-    seen: set[Path] = set()
-    for p in map(Path, paths):
+    order given, each with whether it was found in a directory; "procthor:" stands for the
+    directory of the shipped houses (its items stay "procthor:<name>" references) and
+    "procthor:<name>" for one file. Duplicates dropped. Raises HouseError for a missing path,
+    an unknown shipped name or a directory without *.json."""
+    out: list[tuple[Path | str, bool]] = []
+    seen: set[Path | str] = set()
+    for p in paths:
+        if is_shipped_ref(p):
+            refs = expand_ref(str(p))
+            for ref in refs:
+                if ref not in seen:
+                    seen.add(ref)
+                    out.append((ref, refs != [str(p)]))
+            continue
+        p = Path(p)
         if p.is_dir():
             found = sorted(p.glob("*.json"))
             if not found:

@@ -3,7 +3,8 @@
 Our own format is JSON: {"format": "wmnav-house", "version": 1, "id", "rooms", "walls",
 "doors", "objects", "start", "wall_height", "wall_thickness", "source"}, with the fields of
 the dataclasses in `model`. `load_house` also accepts ProcTHOR house JSON (detected by its
-`floorPolygon` rooms) and imports it. Every problem raises `HouseError` naming the file.
+`floorPolygon` rooms) and imports it, and a shipped ProcTHOR house by name ("procthor:h0007",
+see `shipped`). Every problem raises `HouseError` naming the file.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any
 
 from .model import Door, House, HouseError, HouseObject, Room, Wall
 from .validate import validate_house
+from .shipped import PREFIX, is_shipped_ref, shipped_house_text
 
 FORMAT = "wmnav-house"
 VERSION = 1
@@ -113,23 +115,35 @@ def save_house(house: House, path: str | Path) -> None:
 
 
 def load_house(path: str | Path) -> House:
-    """Load our house JSON or a ProcTHOR house JSON; raises HouseError naming the file."""
-    p = Path(path)
+    """Load our house JSON or a ProcTHOR house JSON, from a file or a shipped house named
+    "procthor:<name>" (see `shipped`); raises HouseError naming the file."""
+    if is_shipped_ref(path):
+        ref = str(path)
+        p, source = Path(ref[len(PREFIX):]), ref
+        text = shipped_house_text(ref)
+    else:
+        p = Path(path)
+        source = str(p)
+        try:
+            text = p.read_text()
+        except FileNotFoundError:
+            raise HouseError(f"{p}: no such file") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise HouseError(f"{p}: cannot read ({e})") from None
     try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise HouseError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise HouseError(f"{p}: cannot read ({e})") from None
+        d = json.loads(text)
     except json.JSONDecodeError as e:
-        raise HouseError(f"{p}: not valid JSON (line {e.lineno}: {e.msg})") from None
+        raise HouseError(f"{source}: not valid JSON (line {e.lineno}: {e.msg})") from None
+    except RecursionError:
+        raise HouseError(f"{source}: not valid JSON (nested too deeply)") from None
     try:
         if isinstance(d, dict) and d.get("format") == FORMAT:
             return house_from_dict(d)
-        if isinstance(d, dict) and isinstance(d.get("rooms"), list) and d["rooms"] and "floorPolygon" in d["rooms"][0]:
+        if isinstance(d, dict) and isinstance(d.get("rooms"), list) and d["rooms"] and \
+                isinstance(d["rooms"][0], dict) and "floorPolygon" in d["rooms"][0]:
             from .procthor import import_procthor  # local import: the importer pulls in the asset table
 
-            return import_procthor(d, house_id=p.stem, source_path=str(p))
+            return import_procthor(d, house_id=p.stem, source_path=source)
         raise HouseError("neither a wmnav-house file nor a ProcTHOR house")
     except HouseError as e:
-        raise HouseError(f"{p}: {e}") from None
+        raise type(e)(f"{source}: {e}") from None

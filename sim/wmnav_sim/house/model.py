@@ -27,6 +27,11 @@ class HouseError(UserError):
     """A house that cannot be used; the message names what is wrong."""
 
 
+class NoReachableGoalError(HouseError):
+    """A well-formed house in which no goal object can be reached from the start (the ProcTHOR
+    importer's verdict): a batch skips it rather than stopping."""
+
+
 @dataclass(frozen=True)
 class Room:
     id: str

@@ -33,7 +33,8 @@ An object whose back enters a wall face (wall_thickness/2 deep) is moved out alo
 Reachability (`navgrid.build_navgrid`): an off-grid start snaps to the nearest navigable cell
 within `start_snap_radius`, else to the nearest cell of the largest component; goal objects with no navigable cell of the start's component
 within `goal_reach_distance` of their footprint are removed (repeated until stable, since a
-removed object frees space); a house left without a reachable goal raises HouseError.
+removed object frees space); a house left without a reachable goal raises NoReachableGoalError
+(a HouseError).
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ from shapely.geometry import Polygon
 
 from wmnav_plan.interfaces import RobotSpec
 
-from .model import Door, House, HouseError, HouseObject, Point, Room, Wall
+from .model import Door, House, HouseError, HouseObject, NoReachableGoalError, Point, Room, Wall
 from .navgrid import NavGrid, build_navgrid
 from .validate import validate_house
 
@@ -428,7 +429,7 @@ def _check_reachability(house: House, cfg: ImportConfig, report: ImportReport) -
         why = ("it has no object of a goal category" if n_goals == 0 else
                f"none of its {n_goals} goal objects has a navigable cell within {cfg.goal_reach_distance} m "
                f"in the start's component ({', '.join(report.removed_unreachable)})")
-        raise HouseError(f"house {house.id}: no reachable goal object: {why}")
+        raise NoReachableGoalError(f"house {house.id}: no reachable goal object: {why}")
     for r in house.rooms:
         mask = np.zeros(grid.shape, dtype=np.uint8)
         grid.fill_polygon(mask, r.polygon)

@@ -12,7 +12,8 @@ from wmnav_plan.errors import OutputError
 def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--seed", type=int, default=0, help="generator seed (default 0)")
-    src.add_argument("--house", type=Path, help="a house file to import (our JSON or ProcTHOR JSON)")
+    src.add_argument("--house", help="a house file to import (our JSON or ProcTHOR JSON), or a shipped "
+                     "ProcTHOR house by name: procthor:h0007")
     p.add_argument("--rooms", type=int, default=None, help="number of rooms for the generator (1-12)")
     p.add_argument("--out", type=Path, default=Path("house_out"), help="output directory")
 

@@ -26,7 +26,7 @@ log = logging.getLogger(__name__)
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, help="a config.toml of an earlier run (flags override it)")
-    p.add_argument("--house", help="a house file (our JSON or ProcTHOR JSON)")
+    p.add_argument("--house", help="a house file (our JSON or ProcTHOR JSON), or a shipped ProcTHOR house: procthor:h0000")
     p.add_argument("--seed", type=int, help="generator seed of the built-in house (default 0)")
     p.add_argument("--rooms", type=int, help="rooms of the generated house (1-12)")
     p.add_argument("--goal", help="goal category: chair, bed, plant, toilet, tv_monitor, sofa")

@@ -26,7 +26,8 @@ class ConfigError(UserError):
 @dataclass
 class RunConfig:
     house: str = ""
-    """A house file (our JSON or ProcTHOR JSON); "" = the generator with `house_seed`."""
+    """A house file (our JSON or ProcTHOR JSON) or a shipped house ("procthor:h0000"); "" = the
+    generator with `house_seed`."""
     house_seed: int = 0
     """Generator seed of the built-in house."""
     rooms: int = 0
