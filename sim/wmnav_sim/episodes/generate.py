@@ -12,7 +12,10 @@ episodes do not depend on the other houses in the list):
 4. Per slot: a start cell drawn uniformly from the start-component cells in the geodesic
    range (equivalent to Habitat's rejection sampling of the range), yaw uniform in
    [-pi, pi); if geodesic / euclidean < near_straight_ratio it is kept only with
-   probability near_straight_keep_prob, else redrawn (at most max_tries draws).
+   probability near_straight_keep_prob, else redrawn (at most max_tries draws). A start whose
+   robot footprint (robot_radius + start_clearance) touches a physics obstacle
+   (`wmnav_sim.world.footprints`: the wall boxes and object proxies the simulator builds) is
+   redrawn too: the grid's cell-centre test can be half a cell optimistic at wall ends.
 Euclidean distance = straight line to the nearest goal-region cell centre. Houses with no
 usable category are skipped and listed in `Dataset.skipped` (other warnings in
 `Dataset.notes`); both are also logged at DEBUG level.
@@ -30,6 +33,8 @@ import numpy as np
 from wmnav_plan.interfaces import CameraSpec, RobotSpec
 
 from wmnav_sim.house.model import GOAL_CATEGORIES, House, HouseError
+
+from wmnav_sim.world.footprints import PhysicsFootprints
 
 from .measures import HouseGoals, MeasureConfig
 from .model import Dataset, Episode, EpisodeError, Goal, goals_key
@@ -62,6 +67,8 @@ class EpisodeConfig:
     """Robot radius for the nav grid, metres."""
     robot_height: float = RobotSpec().height
     """Robot height (objects with a lower bottom block it), metres."""
+    start_clearance: float = 0.01
+    """Least gap between the robot's footprint at a start and any physics obstacle, metres."""
     goal_radius: float = 1.0
     """View points / goal region: within this distance of an instance footprint, metres."""
     eye_height: float = CameraSpec().height_m
@@ -86,6 +93,8 @@ class EpisodeConfig:
             raise EpisodeError(f"bad geodesic range [{self.min_geodesic}, {self.max_geodesic}]")
         if not (0.0 <= self.near_straight_keep_prob <= 1.0):
             raise EpisodeError("near_straight_keep_prob must be in [0, 1]")
+        if self.start_clearance < 0.0:
+            raise EpisodeError(f"start_clearance must be >= 0, got {self.start_clearance}")
         if min(self.resolution, self.robot_radius, self.robot_height, self.eye_height, self.goal_radius,
                self.view_point_spacing) <= 0.0:
             raise EpisodeError("resolution, robot size, goal radius and view-point spacing must be > 0")
@@ -170,6 +179,9 @@ def _house_episodes(ds: Dataset, scene_id: str, house: House, config: EpisodeCon
     while len(slots) < config.per_house:
         slots.extend(cats[k] for k in rng.permutation(len(cats)))
     w = hg.grid.shape[1]
+    physics = PhysicsFootprints(house, config.robot_height)
+    reach = config.robot_radius + config.start_clearance
+    rejected = 0
     for k, cat in enumerate(slots[:config.per_house]):
         idx = hg.index(cat)
         cells = usable[cat]
@@ -181,6 +193,9 @@ def _house_episodes(ds: Dataset, scene_id: str, house: House, config: EpisodeCon
             if geo / max(euc, 1e-9) < config.near_straight_ratio and rng.random() >= config.near_straight_keep_prob:
                 continue
             x, y = hg.grid.to_world(i, j)
+            if physics.overlapping(x, y, reach):
+                rejected += 1
+                continue
             yaw = float(rng.uniform(-math.pi, math.pi))
             ds.episodes.append(Episode(
                 episode_id=str(len(ds.episodes)), scene_id=scene_id, start=(x, y, yaw), object_category=cat,
@@ -188,5 +203,7 @@ def _house_episodes(ds: Dataset, scene_id: str, house: House, config: EpisodeCon
                 closest_goal_object_id=idx.closest_goal(x, y) or ""))
             break
         else:
-            ds.notes.append(f"{scene_id}: slot {k} ({cat}): no start passed the near-straight filter "
-                            f"in {config.max_tries} tries")
+            ds.notes.append(f"{scene_id}: slot {k} ({cat}): no start passed the near-straight and physics "
+                            f"filters in {config.max_tries} tries")
+    if rejected:
+        log.debug("%s: %d start draws touched a physics obstacle and were redrawn", scene_id, rejected)

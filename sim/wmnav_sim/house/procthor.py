@@ -184,6 +184,12 @@ def _get(d: Any, key: str, what: str) -> Any:
     return d[key]
 
 
+def _list(v: Any, what: str) -> list[Any]:
+    if not isinstance(v, list):
+        raise HouseError(f"{what}: expected a list, got {type(v).__name__}")
+    return v
+
+
 def _num(v: Any, what: str) -> float:
     try:
         x = float(v)
@@ -211,7 +217,7 @@ def _polygon(pts: Any, what: str) -> tuple[Point, ...]:
 
 def _rooms(d: dict[str, Any]) -> list[Room]:
     rooms = []
-    for k, r in enumerate(_get(d, "rooms", "house")):
+    for k, r in enumerate(_list(_get(d, "rooms", "house"), "house rooms")):
         rid = str(_get(r, "id", f"room #{k}"))
         rtype = str(_get(r, "roomType", f"room {rid}"))
         ours = ROOM_TYPE_MAP.get(rtype.lower().replace(" ", "").replace("_", ""))
@@ -227,11 +233,11 @@ def _walls(d: dict[str, Any], room_ids: set[str]) -> tuple[dict[str, Wall], floa
     """Wall faces by ProcTHOR id (no openings yet) and the wall height (metres)."""
     walls: dict[str, Wall] = {}
     height = 0.0
-    for k, w in enumerate(_get(d, "walls", "house")):
+    for k, w in enumerate(_list(_get(d, "walls", "house"), "house walls")):
         wid = str(_get(w, "id", f"wall #{k}"))
         if wid in walls:
             raise HouseError(f"wall {wid}: duplicate id")
-        pts = [_xyz(p, f"wall {wid} polygon") for p in _get(w, "polygon", f"wall {wid}")]
+        pts = [_xyz(p, f"wall {wid} polygon") for p in _list(_get(w, "polygon", f"wall {wid}"), f"wall {wid} polygon")]
         if len(pts) < 4:
             raise HouseError(f"wall {wid}: polygon needs 4 vertices, has {len(pts)}")
         y0 = min(p[1] for p in pts)
@@ -267,7 +273,7 @@ def _doors(d: dict[str, Any], walls: dict[str, Wall], cfg: ImportConfig,
            report: ImportReport) -> tuple[list[Door], dict[str, Wall]]:
     doors: list[Door] = []
     holes: dict[str, list[tuple[float, float, float]]] = {}
-    for k, x in enumerate(d.get("doors", [])):
+    for k, x in enumerate(_list(d.get("doors", []), "house doors")):
         did = str(_get(x, "id", f"door #{k}"))
         what = f"door {did}"
         w0, w1 = (walls.get(str(_get(x, key, what))) for key in ("wall0", "wall1"))
@@ -302,7 +308,7 @@ def _doors(d: dict[str, Any], walls: dict[str, Wall], cfg: ImportConfig,
             report.narrow_doors.append((did, door.width))
         doors.append(door)
     out = {wid: replace(w, openings=tuple(sorted(holes[wid]))) if wid in holes else w for wid, w in walls.items()}
-    report.windows = len(d.get("windows", []))
+    report.windows = len(_list(d.get("windows", []), "house windows"))
     return doors, out
 
 

@@ -31,11 +31,12 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 import shapely
-from shapely.geometry import Point, Polygon
+from shapely.geometry import Polygon
 
 from wmnav_plan.interfaces import SemanticLabel
 
 from ..house.model import House, HouseError, HouseObject, Wall
+from .footprints import wall_pieces, wall_side
 from .furniture import Part, proxy_parts
 
 log = logging.getLogger(__name__)
@@ -127,49 +128,6 @@ def write_floor_obj(path: Path, polygon: Polygon, z: float) -> None:
             lines.append(f"v {x:.6f} {y:.6f} {z:.6f}")
         lines.append(f"f {3 * k + 1}//1 {3 * k + 2}//1 {3 * k + 3}//1")
     path.write_text("\n".join(lines) + "\n")
-
-
-# -- walls -------------------------------------------------------------------------------
-def wall_side(wall: Wall, house: House) -> float:
-    """+1 if the face's room is on the left of p0->p1 (CCW normal), else -1. For a face with
-    no room, the side that is not inside any room."""
-    (x0, y0), (x1, y1) = wall.p0, wall.p1
-    length = wall.length
-    ux, uy = (x1 - x0) / length, (y1 - y0) / length
-    nx, ny = -uy, ux
-    mx, my = (x0 + x1) / 2.0, (y0 + y1) / 2.0
-    d = max(0.02, house.wall_thickness)
-    left, right = Point(mx + nx * d, my + ny * d), Point(mx - nx * d, my - ny * d)
-    if wall.room_id is not None:
-        poly = Polygon(house.room(wall.room_id).polygon)
-        return 1.0 if poly.distance(left) <= poly.distance(right) else -1.0
-    polys = [Polygon(r.polygon) for r in house.rooms]
-    in_left = any(pg.contains(left) for pg in polys)
-    in_right = any(pg.contains(right) for pg in polys)
-    return -1.0 if in_left and not in_right else 1.0
-
-
-def wall_pieces(wall: Wall, height: float) -> list[tuple[float, float, float, float]]:
-    """Solid parts of a wall face as (s0, s1, z0, z1): metres along p0->p1 and heights."""
-    length = wall.length
-    holes = sorted((max(0.0, s0), min(length, s1), min(top, height)) for s0, s1, top in wall.openings if s1 > s0)
-    merged: list[list[float]] = []
-    for s0, s1, top in holes:
-        if merged and s0 <= merged[-1][1] + 1e-9:
-            merged[-1][1] = max(merged[-1][1], s1)
-            merged[-1][2] = min(merged[-1][2], top)   # conservative lintel where holes overlap
-        else:
-            merged.append([s0, s1, top])
-    pieces, s = [], 0.0
-    for s0, s1, top in merged:
-        if s0 > s + 1e-6:
-            pieces.append((s, s0, 0.0, height))
-        if top < height - 1e-6:
-            pieces.append((s0, s1, top, height))
-        s = max(s, s1)
-    if s < length - 1e-6:
-        pieces.append((s, length, 0.0, height))
-    return pieces
 
 
 def _compound_body(client: int, parts: list[Part], pos, orn, collide: bool = True) -> int:
