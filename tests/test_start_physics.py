@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wmnav_plan.interfaces import CameraSpec
+from wmnav_plan.interfaces import CameraSpec, RobotSpec
 from wmnav_sim.env import SimConfig, SimEnv
 from wmnav_sim.episodes.generate import EpisodeConfig, generate_episodes
 from wmnav_sim.house.io import load_house
@@ -22,6 +22,7 @@ from wmnav_sim.house.model import HouseError
 from wmnav_sim.house.shipped import PREFIX, shipped_names
 from wmnav_sim.world.footprints import PhysicsFootprints
 
+ROBOT = RobotSpec()
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "procthor" / "houses"
 HOUSES = [pytest.param(PREFIX + n, id=n) for n in shipped_names()] + [
     pytest.param(str(f), id=f"shared-{f.stem}", marks=pytest.mark.slow) for f in sorted(SHARED.glob("h*.json"))]
@@ -42,9 +43,9 @@ def test_every_generated_start_is_free_in_the_physics(ref, env):
         return
     ds = generate_episodes([(ref, house)], EpisodeConfig(per_house=12, seed=3))
     assert ds.episodes or ref in ds.skipped
-    physics = PhysicsFootprints(house, 0.88)
+    physics = PhysicsFootprints(house, ROBOT.height)
     for e in ds.episodes:
-        assert physics.clearance(e.start[0], e.start[1]) > 0.18, (e.episode_id, e.start)
+        assert physics.clearance(e.start[0], e.start[1]) > ROBOT.radius, (e.episode_id, e.start)
         env.reset(house, start=e.start)  # raises HouseError when the robot overlaps a body
 
 
@@ -52,7 +53,7 @@ def test_footprints_contain_every_physics_contact(env):
     """Robot placements pybullet finds in collision are all flagged by the footprints (they
     are conservative), and free placements far from every footprint are free in pybullet."""
     house = load_house("procthor:h0024")
-    physics = PhysicsFootprints(house, 0.88)
+    physics = PhysicsFootprints(house, ROBOT.height)
     rng = np.random.default_rng(0)
     xmin, ymin, xmax, ymax = house.bounds()
     flagged_only = hit = checked = 0
@@ -72,7 +73,7 @@ def test_footprints_contain_every_physics_contact(env):
                     continue
                 collides = True
             checked += 1
-            flagged = bool(physics.overlapping(x, y, 0.18))
+            flagged = bool(physics.overlapping(x, y, ROBOT.radius))
             assert flagged or not collides, (x, y)
             hit += collides
             flagged_only += flagged and not collides
