@@ -38,7 +38,8 @@ import numpy as np
 from gymnasium import spaces
 
 from wmnav_plan.control.drive import PolarAction
-from wmnav_plan.interfaces import PANORAMA_HEADINGS_DEG, CameraSpec, Pose2D
+from wmnav_plan.interfaces import CameraSpec, Pose2D
+from wmnav_plan.vocabulary import GOAL_CATEGORIES, PANORAMA_HEADINGS_DEG
 
 ENV_ID = "WMNavObjectNav-v0"
 """The id `register()` registers."""
@@ -59,7 +60,6 @@ class ObjectNavEnv(gymnasium.Env):
                  max_steps: int = 40, max_move: float = 3.0, executor: str = "optimising",
                  sim: str = "realistic", success_reward: float = 10.0, render_mode: str | None = None) -> None:
         from wmnav_sim.episodes.measures import MeasureConfig
-        from wmnav_sim.house.model import GOAL_CATEGORIES
 
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
