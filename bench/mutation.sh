@@ -5,6 +5,8 @@
 #
 #   bench/mutation.sh [--python PY] [--jobs N] MODULE...
 #   bench/mutation.sh planning estimation measures viewpoints     # the issue-15 set
+#   bench/mutation.sh gridmap grid_search ompl_planner trajopt     # planning/ file by file
+#                                                                  # (trajopt: ~1400 mutants, CasADi tests: hours)
 #   bench/mutation.sh --list                                      # the known modules
 #
 # Each MODULE runs in its own copy of the worktree under ${TMPDIR:-/tmp}/wmnav-mutation/MODULE
@@ -22,7 +24,11 @@ JOBS=2
 
 # module -> "only_mutate glob|test files"
 declare -A MOD=(
-  [planning]="src/wmnav_plan/planning/*|tests/test_ompl_planner.py tests/test_trajopt.py tests/test_grid_search.py"
+  [planning]="src/wmnav_plan/planning/*|tests/test_ompl_planner.py tests/test_trajopt.py tests/test_grid.py"
+  [gridmap]="src/wmnav_plan/planning/gridmap.py|tests/test_ompl_planner.py tests/test_grid.py"
+  [grid_search]="src/wmnav_plan/planning/grid_search.py|tests/test_ompl_planner.py"
+  [ompl_planner]="src/wmnav_plan/planning/ompl_planner.py|tests/test_ompl_planner.py"
+  [trajopt]="src/wmnav_plan/planning/trajopt.py|tests/test_trajopt.py"
   [estimation]="src/wmnav_plan/estimation/*|tests/test_ekf.py"
   [measures]="src/wmnav_sim/episodes/measures.py|tests/test_measures.py tests/test_viewpoints.py"
   [viewpoints]="src/wmnav_sim/episodes/viewpoints.py|tests/test_viewpoints.py tests/test_measures.py"

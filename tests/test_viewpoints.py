@@ -21,8 +21,7 @@ CHAIR = HouseObject("chair_0", "chair", (2.0, 2.0, 0.45), (0.5, 0.5, 0.9))
 
 
 def two_rooms(objects=(CHAIR,)):
-    """Rooms a (x 0-3) and b (x 3-6), 4 m deep, sharing the wall x = 3 with a door at y 0.2-1.8
-    (the structure is inflated by the robot radius: open at y 0.38-1.62)."""
+    """Rooms a (x 0-3) and b (x 3-6), 4 m deep, sharing the wall x = 3 with a door at y 0.2-1.8."""
     return rect_house([("a", "bedroom", (0.0, 0.0, 3.0, 4.0)), ("b", "living_room", (3.0, 0.0, 6.0, 4.0))],
                       doors=[("d0", "a", "b", (3.0, 0.2), (3.0, 1.8))], objects=objects, start=(1.025, 1.025, 0.0))
 
@@ -194,3 +193,138 @@ def test_goal_region_and_distance_do_not_count_a_cell_behind_a_wall():
     assert idx.region[cell(g, 2.5, 1.2)] and idx.distance_to_goal(2.525, 1.225) == 0.0
     assert not idx.region[cell(g, 3.3, 2.0)]
     assert idx.distance_to_goal(3.325, 2.025) > 0.0
+
+
+def test_hits_counts_every_edge_cell_as_the_grid_and_beyond_as_an_obstacle(house_grid):
+    from wmnav_sim.episodes.viewpoints import _hits
+
+    _h, g, _s = house_grid
+    h, w = g.shape
+    free = np.zeros(g.shape, dtype=bool)
+    (x0, y0), (x1, y1) = g.to_world(0, 0), g.to_world(h - 1, w - 1)  # centres of the corner cells
+    r = g.resolution
+    xs = np.array([x0, x1, x0, x1, x0 - r, x1 + r, x0, x1])
+    ys = np.array([y0, y0, y1, y1, y0, y1, y0 - r, y1 + r])
+    assert _hits(g, free, xs, ys).tolist() == [False] * 4 + [True] * 4
+    blocked = free.copy()
+    blocked[0, w - 1] = True
+    assert _hits(g, blocked, xs[:4], ys[:4]).tolist() == [False, True, False, False]
+
+
+def _segment_reference(g, obstacles, a, b) -> bool:
+    """Whether the segment a -> b, up to half a cell before b, stays off obstacles and the
+    grid: sampled every tenth of a cell (an independent check of the module's sampling)."""
+    length = math.dist(a, b)
+    end = max(0.0, 1.0 - 0.5 * g.resolution / max(length, 1e-9))
+    for t in np.linspace(0.0, end, max(2, int(length / (g.resolution / 10)) + 2)):
+        i, j = g.to_cell(a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]))
+        if not (0 <= i < g.shape[0] and 0 <= j < g.shape[1]) or obstacles[i, j]:
+            return False
+    return True
+
+
+def test_in_sight_matches_a_brute_force_reference_on_scattered_obstacles():
+    """A turned, oblong object; sparse one-cell obstacles around it. Per cell: the nearest
+    footprint point found by dense sampling, the segment to it sampled finely."""
+    obj = HouseObject("sofa_0", "sofa", (2.2, 1.6, 0.4), (1.2, 0.5, 0.8), yaw=0.6)
+    h = rect_house([("a", "living_room", (0.0, 0.0, 4.5, 3.5))], objects=(obj,))
+    g = build_navgrid(h)
+    rng = np.random.default_rng(5)
+    obstacles = rng.random(g.shape) < 0.02
+    own = np.zeros(g.shape, dtype=np.uint8)
+    g.fill_polygon(own, obj.footprint())
+    obstacles &= own == 0
+    cells = np.zeros(g.shape, dtype=bool)
+    ii, jj = np.mgrid[0:g.shape[0]:3, 0:g.shape[1]:3]
+    cells[ii.ravel(), jj.ravel()] = True
+    cells &= (own == 0) & ~obstacles
+    got = in_sight(g, obj, cells, obstacles)
+    c, s = math.cos(obj.yaw), math.sin(obj.yaw)
+    uu, vv = np.meshgrid(np.linspace(-0.6, 0.6, 121), np.linspace(-0.25, 0.25, 51))
+    fx = obj.center[0] + c * uu.ravel() - s * vv.ravel()
+    fy = obj.center[1] + s * uu.ravel() + c * vv.ravel()
+    agree = total = 0
+    for i, j in zip(*np.nonzero(cells)):
+        x, y = g.to_world(i, j)
+        d = np.hypot(fx - x, fy - y)
+        k = int(np.argmin(d))
+        if d[k] > 1.5:  # beyond the goal region's reach: the module's half-cell steps cut corners
+            got[i, j] = cells[i, j] = False
+            continue
+        want = _segment_reference(g, obstacles, (x, y), (fx[k], fy[k]))
+        agree += bool(got[i, j]) == want
+        total += 1
+    assert total > 200 and 0.2 < got[cells].mean() < 0.95  # a mixed picture
+    assert agree >= 0.98 * total, (agree, total)
+
+
+def test_visibility_matches_a_brute_force_reference_on_scattered_obstacles():
+    obj = HouseObject("bed_0", "bed", (2.0, 1.7, 0.3), (1.4, 0.9, 0.6), yaw=-0.4)
+    h = rect_house([("a", "bedroom", (0.0, 0.0, 4.0, 3.5))], objects=(obj,))
+    g = build_navgrid(h)
+    rng = np.random.default_rng(11)
+    obstacles = rng.random(g.shape) < 0.03
+    own = np.zeros(g.shape, dtype=np.uint8)
+    g.fill_polygon(own, obj.footprint())
+    obstacles &= own == 0
+    pts, normals = outline_samples(obj)
+    agree = total = seen = 0
+    for viewer in [(0.5, 0.5), (3.5, 3.0), (0.4, 3.0), (3.6, 0.4), (2.0, 0.3), (2.0, 3.2)]:
+        got = visibility(g, obstacles, viewer, pts, normals)
+        for k in range(len(pts)):
+            faces = (viewer[0] - pts[k, 0]) * normals[k, 0] + (viewer[1] - pts[k, 1]) * normals[k, 1] > 0
+            want = faces and _segment_reference(g, obstacles, viewer, pts[k])
+            agree += bool(got[k]) == want
+            seen += want
+            total += 1
+    assert 0.1 * total < seen < 0.6 * total
+    assert agree >= 0.98 * total, (agree, total)
+
+
+@pytest.mark.parametrize("fn", ["in_sight", "visibility"])
+def test_a_single_obstacle_cell_anywhere_on_the_line_hides_the_object(fn):
+    """One pillar cell at each position between viewer and object in turn: always hidden (the
+    line is sampled finely enough not to step over one cell)."""
+    obj = HouseObject("chair_0", "chair", (3.0, 2.0, 0.45), (0.5, 0.5, 0.9))
+    h = rect_house([("a", "living_room", (0.0, 0.0, 4.0, 4.0))], objects=(obj,))
+    g = build_navgrid(h)
+    viewer = g.to_world(*g.to_cell(0.6, 2.0))
+    pts, normals = outline_samples(obj)
+    mid = int(np.argmin(np.hypot(pts[:, 0] - 2.75, pts[:, 1] - 2.0)))
+    cells = np.zeros(g.shape, dtype=bool)
+    cells[g.to_cell(*viewer)] = True
+    for x in np.arange(viewer[0] + g.resolution, 2.7, g.resolution):
+        obs = np.zeros(g.shape, dtype=bool)
+        obs[g.to_cell(x, viewer[1])] = True
+        if fn == "in_sight":
+            assert not in_sight(g, obj, cells, obs)[g.to_cell(*viewer)], x
+        else:
+            assert not visibility(g, obs, viewer, pts, normals)[mid], x
+
+
+def test_sight_obstacle_heights_at_their_boundaries(house_grid):
+    """Bottom exactly at eye height: not in the way (seen under); top exactly at the cover
+    height min(object top, eye): in the way."""
+    _h, g, structure = house_grid
+    under = HouseObject("shelf", "shelf", (1.0, 1.0, 1.08), (0.4, 0.4, 0.4))  # bottom 0.88
+    level = HouseObject("box", "box", (1.0, 3.0, 0.44), (0.4, 0.4, 0.88))  # top 0.88
+    short = HouseObject("crate", "box", (0.6, 2.0, 0.435), (0.3, 0.3, 0.87))  # top 0.87
+    obs = sight_obstacles(g, structure, two_rooms(objects=(CHAIR, under, level, short)), CHAIR, eye_height=0.88)
+    assert not obs[cell(g, 1.0, 1.0)] and obs[cell(g, 1.0, 3.0)] and not obs[cell(g, 0.6, 2.0)]
+
+
+def test_outline_samples_stay_on_the_edges_and_skip_a_flat_side():
+    obj = HouseObject("bed_0", "bed", (1.0, 1.0, 0.3), (2.0, 1.0, 0.6))
+    pts, _n = outline_samples(obj, spacing=0.1)
+    eps = 1e-9
+    assert np.all((pts[:, 0] >= -eps) & (pts[:, 0] <= 2.0 + eps) & (pts[:, 1] >= 0.5 - eps) & (pts[:, 1] <= 1.5 + eps))
+    on_bottom = np.sort(pts[np.isclose(pts[:, 1], 0.5), 0])
+    np.testing.assert_allclose(on_bottom, 0.05 + 0.1 * np.arange(20))  # centred in equal steps
+    flat = HouseObject("panel", "tv_monitor", (1.0, 1.0, 1.0), (0.0, 0.6, 0.5))  # no depth
+    fp, fn = outline_samples(flat, spacing=0.1)
+    assert np.allclose(fp[:, 0], 1.0) and len(fp) >= 12
+    east, west = np.isclose(fn[:, 0], 1.0), np.isclose(fn[:, 0], -1.0)
+    assert east.sum() == west.sum() == len(fp) // 2  # both long edges, none lost after a flat one
+    for side in (east, west):
+        assert fp[side, 1].min() < 0.8 and fp[side, 1].max() > 1.2
+
