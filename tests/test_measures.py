@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from wmnav_plan.metrics import soft_spl, spl
-from wmnav_sim.episodes.measures import GoalIndex, HouseGoals, MeasureConfig, path_length
+from wmnav_sim.episodes.measures import GoalIndex, HouseGoals, MeasureConfig, measure_config_for, path_length
 from wmnav_sim.episodes.model import EpisodeError
 from wmnav_sim.house.model import HouseError, HouseObject
 from houses import rect_house
@@ -146,3 +146,65 @@ def test_measure_combines(room: GoalIndex):
     m2 = room.measure(d0, path[:2], stopped=False)
     assert not m2.success and not m2.lenient_success and m2.spl == 0.0 and m2.lenient_spl == 0.0
     assert m2.soft_spl == pytest.approx((1.0 - m2.distance_to_goal / d0) * d0 / max(d0, 1.0))
+
+
+def test_regions_of_two_instances_are_united_and_keep_their_sight_obstacles():
+    rooms = [("a", "living_room", (0.0, 0.0, 6.0, 4.0))]
+    objs = [chair("chair_0", 1.0, 2.0), chair("chair_1", 5.0, 2.0)]
+    h = rect_house(rooms, objects=objs, start=(3.025, 1.025, 0.0))
+    idx = GoalIndex(h, "chair")
+    assert idx.category == "chair"
+    assert np.array_equal(idx.region, idx.regions["chair_0"] | idx.regions["chair_1"])
+    assert idx.distance_to_goal(1.025, 1.025) == 0.0 and idx.distance_to_goal(5.025, 1.025) == 0.0
+    from wmnav_sim.episodes.viewpoints import sight_obstacles
+
+    for o in objs:
+        assert np.array_equal(idx.obstacles[o.id], sight_obstacles(idx.grid, idx.structure, h, o))
+    # the straight-line field: per cell, the distance to the nearest region cell centre
+    ys, xs = np.nonzero(idx.region)
+    g = idx.grid
+    for p in [(3.025, 2.025), (3.025, 0.225), (0.225, 3.775)]:
+        i, j = g.to_cell(*p)
+        cx, cy = g.to_world(i, j)
+        want = float(np.min(np.hypot(g.origin[0] + (xs + 0.5) * g.resolution - cx,
+                                     g.origin[1] + (ys + 0.5) * g.resolution - cy)))
+        assert idx.euclid_field[i, j] == pytest.approx(want, abs=0.01)
+        assert idx.euclidean_to_goal(cx, cy) == pytest.approx(want, abs=1e-9)
+
+
+def test_eye_height_decides_what_hides_the_goal():
+    """A 1.2 m cabinet in front of a TV on the wall (z 1.0-1.5): from in front of the cabinet
+    the TV is seen over it with a 1.4 m eye, not with a 0.88 m one (goal radius 1.5 m)."""
+    tv = HouseObject("tv_0", "tv_monitor", (3.0, 3.9, 1.25), (1.0, 0.1, 0.5))
+    cabinet = HouseObject("cab", "cabinet", (3.0, 3.0, 0.6), (3.0, 0.2, 1.2))
+    h = rect_house([("a", "living_room", (0.0, 0.0, 6.0, 4.0))], objects=[tv, cabinet], start=(3.025, 1.025, 0.0))
+    low = GoalIndex(h, "tv_monitor", MeasureConfig(goal_radius=1.5))
+    high = GoalIndex(h, "tv_monitor", MeasureConfig(goal_radius=1.5, eye_height=1.4))
+    assert high.region.sum() > low.region.sum()
+    probe = (3.025, 2.525)  # in front of the cabinet, 1.3 m from the TV
+    assert high.distance_to_goal(*probe) == 0.0 and low.distance_to_goal(*probe) > 0.0
+
+
+def test_measure_config_follows_the_dataset_settings():
+    meta = {"config": {"goal_radius": 1.5, "resolution": 0.1, "robot_radius": 0.2, "robot_height": 1.1,
+                       "eye_height": 1.3, "seed": 4, "junk": "x"}}
+    c = measure_config_for(meta, success_distance=0.2)
+    assert (c.goal_radius, c.resolution, c.robot_radius, c.robot_height, c.eye_height, c.success_distance) == (
+        1.5, 0.1, 0.2, 1.1, 1.3, 0.2)
+    assert measure_config_for({"config": {"goal_radius": "far"}}) == MeasureConfig()
+    assert measure_config_for(None) == MeasureConfig()
+
+
+def test_start_snaps_to_the_nearest_navigable_cell_only_within_its_reach():
+    """A start 0.1 m from the wall (inside the robot's inflation): snapped within 0.25 m, so its
+    component is the room's; one in the wall's middle is not."""
+    rooms = [("a", "living_room", (0.0, 0.0, 6.0, 4.0)), ("b", "bedroom", (6.0, 0.0, 9.0, 4.0))]
+    h = rect_house(rooms, objects=[chair("chair_0", 7.5, 2.0)], start=(8.9, 2.025, 0.0))  # in b, by its wall
+    idx = GoalIndex(h, "chair")
+    assert idx.component[idx.grid.to_cell(7.525, 1.025)] and not idx.component[idx.grid.to_cell(3.025, 2.025)]
+    from wmnav_sim.episodes.measures import start_component
+
+    with pytest.raises(HouseError, match="no navigable cell within 0.05 m"):
+        start_component(idx.grid, h, snap=0.05)
+    wide = start_component(idx.grid, h, snap=0.5)
+    assert np.array_equal(wide, idx.component)
