@@ -102,7 +102,8 @@ class FakeVLMServer:
     """The server; use as a context manager. `url` is http://127.0.0.1:<port>."""
 
     def __init__(self, *, key: str | None = None, model: str = "fake-vl", schema_support: bool = True,
-                 slow_s: float = 0.8, retry_after: str = "1", max_requests: int = 300) -> None:
+                 slow_s: float = 0.8, retry_after: str = "1", max_requests: int = 300,
+                 reply_delay_s: float = 0.0) -> None:
         self.key = key
         self.model = model
         self.schema_support = schema_support
@@ -110,6 +111,8 @@ class FakeVLMServer:
         self.slow_s = slow_s
         self.retry_after = retry_after
         self.max_requests = max_requests
+        self.reply_delay_s = reply_delay_s
+        """Every reply waits this long before it is sent, seconds (a model's latency)."""
         self.schedule: dict[int, str] = {}
         """Request index (0-based, arrival order) -> fault."""
         self.requests: list[Seen] = []
@@ -217,6 +220,8 @@ class _Handler(http.server.BaseHTTPRequestHandler):
                     "usageMetadata": {"promptTokenCount": tin, "candidatesTokenCount": tout,
                                       "totalTokenCount": tin + tout},
                     "modelVersion": fake.model}
+        if fake.reply_delay_s > 0:
+            time.sleep(fake.reply_delay_s)
         if self._apply_fault(fake, seen.fault, body):
             return
         if seen.fault not in ("slow", "trickle"):  # a late reply reaches nobody

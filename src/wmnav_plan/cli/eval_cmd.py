@@ -1,7 +1,7 @@
 """`wmnav-plan eval`: an agent on every episode of a Habitat-format episodes file.
 
     wmnav-plan eval --episodes eps.json.gz --out runs/eval_f [--agent wmnav --preset f]
-                    [--limit N] [--workers N | --ray ADDRESS] [--resume]
+                    [--limit N] [--workers N | --ray ADDRESS] [--in-flight N] [--resume]
 
 Writes to --out: config.toml (the resolved configuration), episodes.jsonl (one line per
 finished episode, appended as each finishes) and results.json (eval.aggregate of the
@@ -57,6 +57,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limit", type=int, default=0, help="at most N episodes, in file order (default all)")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default 1)")
     p.add_argument("--ray", metavar="ADDRESS", help="run episodes as Ray tasks on this cluster ('auto' allowed)")
+    p.add_argument("--in-flight", type=int, default=1, dest="in_flight", metavar="N",
+                   help="episodes each worker runs at once on threads, for HTTP VLMs that wait on the "
+                        "network (default 1; those envs render with TinyRenderer)")
     p.add_argument("--resume", action="store_true", help="continue the eval in --out, skipping finished episodes")
 
 
@@ -93,6 +96,8 @@ def resolve(args: argparse.Namespace) -> EvalConfig:
         (cfg.limit >= 0, f"--limit must be >= 0, got {cfg.limit}"),
         (args.workers is None or args.workers >= 1, f"--workers must be >= 1, got {args.workers}"),
         (not (args.ray and args.workers), "use either --workers or --ray, not both"),
+        (args.in_flight >= 1, f"--in-flight must be >= 1, got {args.in_flight}"),
+        (not (args.ray and args.in_flight > 1), "--in-flight is for local workers, not Ray tasks"),
     ]
     for ok, msg in checks:
         if not ok:
@@ -236,8 +241,8 @@ def _backend(args: argparse.Namespace, todo: list[EpisodeJob]):
     if args.ray:
         return eval_runner.run_ray(todo)
     if (args.workers or 1) > 1:
-        return eval_runner.run_local(todo, args.workers)
-    return eval_runner.run_serial(todo)
+        return eval_runner.run_local(todo, args.workers, args.in_flight)
+    return eval_runner.run_serial(todo, args.in_flight)
 
 
 def _progress(row: dict[str, Any], done: dict[str, dict], total: int, t0: float, ran: int) -> None:

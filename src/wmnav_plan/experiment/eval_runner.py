@@ -7,6 +7,13 @@ episodes) is reset with that seed, so nothing carries over from the episodes a w
 before. Jobs carry the House itself, so workers (and Ray nodes) need no access to the files.
 (The optimising executor's RRTConnect runs all its attempts whatever the machine load; an
 anytime OMPL planner would be only as repeatable as its wall-clock budget.)
+
+Episodes in flight: for VLMs behind HTTP, whose calls wait on the network, one process (the
+serial backend or each local worker) can run `in_flight` episodes at once, each on a thread
+of its own with its own env, so the robots compute while the others wait for replies. The
+envs of such threads render with TinyRenderer (the EGL plugin serves one env per process,
+and hides its output process-wide while it renders); depth and labels agree between the
+two renderers, so results stay those of one episode at a time within rendering noise.
 """
 
 from __future__ import annotations
@@ -15,9 +22,12 @@ import logging
 import multiprocessing as mp
 import os
 import signal
+import threading
 import time
 import zlib
 from collections.abc import Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor
+from concurrent.futures import wait as wait_futures
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from multiprocessing.connection import wait
@@ -115,32 +125,48 @@ def make_vlm(name: str, config_path: str = "", hallucination: float = 0.0, seed:
 
 # -- one episode, in whatever process runs it -------------------------------------------------
 
-_ENVS: dict[tuple, Any] = {}
-"""The env of this worker process, keyed by its sim settings (reused across episodes)."""
+_ENVS: dict[int, tuple[tuple, Any]] = {}
+"""The env of each episode slot of this process (slot 0 without threads), with its sim
+settings; reused across the slot's episodes."""
+_ENVS_LOCK = threading.Lock()
+_SLOT = threading.local()
+"""`k`: the episode slot of a thread of `run_in_flight` (absent: slot 0, the default renderer)."""
 
 
 def _env_for(cfg: EvalConfig):
     from wmnav_plan.interfaces import CameraSpec
     from wmnav_sim.env import SIM_PRESETS, SimEnv
 
-    key = (cfg.sim, cfg.width, cfg.height)
-    if key not in _ENVS:
-        for old in _ENVS.values():
-            old.close()
-        _ENVS.clear()
-        _ENVS[key] = SimEnv(replace(SIM_PRESETS[cfg.sim], camera=CameraSpec(width=cfg.width, height=cfg.height)))
-    return _ENVS[key]
+    slot = getattr(_SLOT, "k", None)
+    renderer = SIM_PRESETS[cfg.sim].renderer if slot is None else "tiny"
+    key = (cfg.sim, cfg.width, cfg.height, renderer)
+    with _ENVS_LOCK:
+        held = _ENVS.get(slot or 0)
+        if held is not None and held[0] == key:
+            return held[1]
+        if held is not None:
+            held[1].close()
+        env = SimEnv(replace(SIM_PRESETS[cfg.sim], camera=CameraSpec(width=cfg.width, height=cfg.height),
+                             renderer=renderer))
+        _ENVS[slot or 0] = (key, env)
+        return env
 
 
 def close_envs() -> None:
-    for env in _ENVS.values():
-        env.close()
-    _ENVS.clear()
+    with _ENVS_LOCK:
+        for _, env in _ENVS.values():
+            env.close()
+        _ENVS.clear()
 
 
-def run_job(job: EpisodeJob) -> dict[str, Any]:
+class EpisodeCancelled(RuntimeError):
+    """The eval is ending (closed or interrupted): the episode stops at its next step."""
+
+
+def run_job(job: EpisodeJob, cancel: threading.Event | None = None) -> dict[str, Any]:
     """Run one episode and return its episodes.jsonl row. An episode that cannot start
-    (e.g. its start puts the robot in collision) is a failed row with "error" set."""
+    (e.g. its start puts the robot in collision) is a failed row with "error" set. With
+    `cancel` set, the episode ends after its current step (an error row nobody stores)."""
     from wmnav_plan.policy.presets import build_agent, needs_vlm
     from wmnav_plan.policy.stack import StackConfig
 
@@ -155,7 +181,7 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
                        ep.geodesic_distance)
     try:
         res = run_sim_episode(spec, agent, _env_for(cfg), StackConfig(executor=cfg.executor), seed=seed,
-                              max_steps=cfg.max_steps)
+                              max_steps=cfg.max_steps, on_step=None if cancel is None else _cancelled_by(cancel))
     except Exception as e:  # noqa: BLE001 - one broken episode must not end the eval
         log.warning("episode %s could not run: %s: %s", ep.episode_id, type(e).__name__, e)
         return _error_row(ep, seed, f"{type(e).__name__}: {e}", time.perf_counter() - t0)
@@ -172,6 +198,23 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
     if job.tag:
         row["job"] = job.tag
     return row
+
+
+def _cancelled_by(cancel: threading.Event):
+    def on_step(_rec) -> None:
+        if cancel.is_set():
+            raise EpisodeCancelled("the eval is ending")
+
+    return on_step
+
+
+def job_key(job: EpisodeJob) -> tuple[str, str]:
+    """What tells a job's row from the others' (episode_id and tag)."""
+    return job.episode.episode_id, job.tag
+
+
+def row_key(row: dict[str, Any]) -> tuple[str, str]:
+    return row["episode_id"], row.get("job", "")
 
 
 def detector_supported() -> bool:
@@ -233,9 +276,12 @@ def shielded() -> Iterator[None]:
 
 # -- backends: each yields rows as episodes finish ---------------------------------------------
 
-def run_serial(jobs: list[EpisodeJob]) -> Iterator[dict[str, Any]]:
-    """In this process, one after the other."""
+def run_serial(jobs: list[EpisodeJob], in_flight: int = 1) -> Iterator[dict[str, Any]]:
+    """In this process, one after the other (or `in_flight` at a time, see run_in_flight)."""
     try:
+        if in_flight > 1:
+            yield from run_in_flight(jobs, in_flight)
+            return
         for job in jobs:
             row = run_job(job)
             with shielded():
@@ -244,68 +290,124 @@ def run_serial(jobs: list[EpisodeJob]) -> Iterator[dict[str, Any]]:
         close_envs()
 
 
+def run_in_flight(jobs: list[EpisodeJob], in_flight: int) -> Iterator[dict[str, Any]]:
+    """In this process, up to `in_flight` episodes at once, each on a thread with its own env
+    (see the module docstring); yields rows as episodes finish. Closing the iterator starts no
+    more and ends the episodes running after their current step."""
+    counter = iter(range(in_flight))
+    lock = threading.Lock()
+
+    def name_slot() -> None:
+        with lock:
+            _SLOT.k = next(counter)
+
+    todo = list(reversed(jobs))
+    running: set[Future] = set()
+    cancel = threading.Event()
+    with ThreadPoolExecutor(max_workers=in_flight, thread_name_prefix="episode", initializer=name_slot) as pool:
+        try:
+            while todo or running:
+                while todo and len(running) < in_flight:
+                    running.add(pool.submit(run_job, todo.pop(), cancel))
+                done, running = wait_futures(running, return_when=FIRST_COMPLETED)
+                for f in done:
+                    row = f.result()
+                    with shielded():
+                        yield row
+        finally:
+            todo.clear()
+            cancel.set()  # the episodes still running end after their current step
+
+
 WORKER_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 """Thread pools limited to one thread in a worker process (as Ray does for a one-CPU task):
 N workers on N cores must not oversubscribe them."""
 
 
-def _worker_main(conn, log_level: int) -> None:
+def _worker_main(conn, log_level: int, in_flight: int = 1) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends us
     for var in WORKER_THREADS:  # before numpy is first imported in this process
         os.environ[var] = "1"
     logging.basicConfig(level=log_level, format="%(levelname)s %(name)s: %(message)s")
+    send_lock = threading.Lock()
+
+    def run_and_send(job: EpisodeJob) -> None:
+        try:
+            msg = ("ok", run_job(job))
+        except Exception as e:  # noqa: BLE001 - report to the parent, which stops the eval
+            msg = ("error", f"episode {job.episode.episode_id}: {type(e).__name__}: {e}")
+        with send_lock:
+            conn.send(msg)
+
+    pool = None
+    if in_flight > 1:
+        counter = iter(range(in_flight))
+        lock = threading.Lock()
+
+        def name_slot() -> None:
+            with lock:
+                _SLOT.k = next(counter)
+
+        pool = ThreadPoolExecutor(max_workers=in_flight, thread_name_prefix="episode", initializer=name_slot)
     try:
         while True:
             job = conn.recv()
             if job is None:
                 break
-            try:
-                conn.send(("ok", run_job(job)))
-            except Exception as e:  # noqa: BLE001 - report to the parent, which stops the eval
-                conn.send(("error", f"episode {job.episode.episode_id}: {type(e).__name__}: {e}"))
+            if pool is None:
+                run_and_send(job)
+            else:
+                pool.submit(run_and_send, job)
     except (EOFError, KeyboardInterrupt):
         pass
     finally:
+        if pool is not None:
+            pool.shutdown(wait=True)
         close_envs()
 
 
-def run_local(jobs: list[EpisodeJob], workers: int) -> Iterator[dict[str, Any]]:
-    """In `workers` spawned processes, each reusing one env; yields rows as they finish.
-    Closing the iterator (or an exception in the caller) terminates the workers."""
+def run_local(jobs: list[EpisodeJob], workers: int, in_flight: int = 1) -> Iterator[dict[str, Any]]:
+    """In `workers` spawned processes, each reusing one env per episode slot and running up
+    to `in_flight` episodes at once; yields rows as they finish. Closing the iterator (or an
+    exception in the caller) terminates the workers."""
     ctx = mp.get_context("spawn")
     procs, conns = [], []
     for _ in range(min(workers, len(jobs))):
         parent, child = ctx.Pipe()
-        p = ctx.Process(target=_worker_main, args=(child, logging.getLogger().level), daemon=True)
+        p = ctx.Process(target=_worker_main, args=(child, logging.getLogger().level, in_flight), daemon=True)
         p.start()
         child.close()
         procs.append(p)
         conns.append(parent)
     todo = list(reversed(jobs))
-    busy: dict[int, EpisodeJob] = {}
+    busy: dict[int, dict[tuple[str, str], EpisodeJob]] = {k: {} for k in range(len(conns))}
+
+    def feed(k: int) -> None:
+        while todo and len(busy[k]) < in_flight:
+            job = todo.pop()
+            busy[k][job_key(job)] = job
+            conns[k].send(job)
+
     try:
-        for k, c in enumerate(conns):
-            if todo:
-                busy[k] = todo.pop()
-                c.send(busy[k])
-        while busy:
-            ready = wait([conns[k] for k in busy] + [procs[k].sentinel for k in busy])
-            for k in list(busy):
+        for k in busy:
+            feed(k)
+        while any(busy.values()):
+            active = [k for k in busy if busy[k]]
+            ready = wait([conns[k] for k in active] + [procs[k].sentinel for k in active])
+            for k in active:
                 if conns[k] in ready:
                     with shielded():
                         try:
                             status, value = conns[k].recv()
                         except EOFError:  # it died: its end of the pipe closed before it sent a row
-                            raise _crashed(procs[k], k, busy[k]) from None
+                            raise _crashed(procs[k], k, list(busy[k].values())) from None
                         if status != "ok":
                             raise RuntimeError(value)
-                        del busy[k]
-                        if todo:
-                            busy[k] = todo.pop()
-                            conns[k].send(busy[k])
+                        busy[k].pop(row_key(value), None)
+                        feed(k)
                         yield value
                 elif procs[k].sentinel in ready:
-                    raise _crashed(procs[k], k, busy[k])
+                    raise _crashed(procs[k], k, list(busy[k].values()))
         for c in conns:
             c.send(None)
         for p in procs:
@@ -320,10 +422,10 @@ def run_local(jobs: list[EpisodeJob], workers: int) -> Iterator[dict[str, Any]]:
             c.close()
 
 
-def _crashed(proc, k: int, job: EpisodeJob) -> WorkerCrashed:
+def _crashed(proc, k: int, jobs: list[EpisodeJob]) -> WorkerCrashed:
     proc.join(timeout=5)  # reap it, so that its exit code is known
     return WorkerCrashed(f"worker {k} died (exit code {proc.exitcode}) while running episode "
-                         f"{job.episode.episode_id}")
+                         f"{', '.join(j.episode.episode_id for j in jobs)}")
 
 
 def connect_ray(address: str, timeout_s: float = 5.0) -> str:

@@ -20,6 +20,8 @@ unknown = free for exploration goals, and replan).
 
 OMPL's random numbers are process-global: with ``seed`` set, `plan` reseeds them before each
 problem, which makes results repeatable but also reseeds any other OMPL user in the process.
+Problems are solved one at a time per process (a lock), so planners on several threads (the
+eval's episodes in flight) still draw each problem's numbers from its own seed.
 An `OMPLPlanner` is not thread-safe; `solve` releases the GIL while it runs.
 """
 
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -136,6 +139,10 @@ def _xy(p: np.ndarray) -> tuple[float, float]:
     return (round(float(p[0]), 4), round(float(p[1]), 4))
 
 
+_SOLVE_LOCK = threading.Lock()
+"""One OMPL problem at a time in a process (its RNG seeding is process-global)."""
+
+
 class OMPLPlanner:
     """Plans collision-free polylines on a `GridMap` with OMPL."""
 
@@ -201,7 +208,8 @@ class OMPLPlanner:
         if grid.segment_free(s, g):
             vertices = np.stack([s, g])
         else:
-            vertices = self._solve(grid, s, g)
+            with _SOLVE_LOCK:
+                vertices = self._solve(grid, s, g)
             if vertices is None:
                 return fail("timeout", f"{cfg.planner} found no exact solution in {cfg.time_budget} s",
                             goal_used)
