@@ -125,12 +125,12 @@ def make_vlm(name: str, config_path: str = "", hallucination: float = 0.0, seed:
 
 # -- one episode, in whatever process runs it -------------------------------------------------
 
-_ENVS: dict[int, tuple[tuple, Any]] = {}
-"""The env of each episode slot of this process (slot 0 without threads), with its sim
-settings; reused across the slot's episodes."""
+_ENVS: dict[int | None, tuple[tuple, Any]] = {}
+"""The env of each episode slot of this process (None: episodes one at a time; 0..n-1: the
+threads of `_episode_pool`), with its sim settings; reused across the slot's episodes."""
 _ENVS_LOCK = threading.Lock()
 _SLOT = threading.local()
-"""`k`: the episode slot of a thread of `run_in_flight` (absent: slot 0, the default renderer)."""
+"""`k`: the episode slot of a thread of `_episode_pool` (absent: no slot, the default renderer)."""
 
 
 def _env_for(cfg: EvalConfig):
@@ -141,14 +141,14 @@ def _env_for(cfg: EvalConfig):
     renderer = SIM_PRESETS[cfg.sim].renderer if slot is None else "tiny"
     key = (cfg.sim, cfg.width, cfg.height, renderer)
     with _ENVS_LOCK:
-        held = _ENVS.get(slot or 0)
+        held = _ENVS.get(slot)
         if held is not None and held[0] == key:
             return held[1]
         if held is not None:
             held[1].close()
         env = SimEnv(replace(SIM_PRESETS[cfg.sim], camera=CameraSpec(width=cfg.width, height=cfg.height),
                              renderer=renderer))
-        _ENVS[slot or 0] = (key, env)
+        _ENVS[slot] = (key, env)
         return env
 
 
@@ -290,21 +290,26 @@ def run_serial(jobs: list[EpisodeJob], in_flight: int = 1) -> Iterator[dict[str,
         close_envs()
 
 
+def _episode_pool(in_flight: int) -> ThreadPoolExecutor:
+    """Threads for episodes in flight, each its own env slot (0..in_flight-1)."""
+    slots = iter(range(in_flight))
+    lock = threading.Lock()
+
+    def take_slot() -> None:
+        with lock:
+            _SLOT.k = next(slots)
+
+    return ThreadPoolExecutor(max_workers=in_flight, thread_name_prefix="episode", initializer=take_slot)
+
+
 def run_in_flight(jobs: list[EpisodeJob], in_flight: int) -> Iterator[dict[str, Any]]:
     """In this process, up to `in_flight` episodes at once, each on a thread with its own env
     (see the module docstring); yields rows as episodes finish. Closing the iterator starts no
     more and ends the episodes running after their current step."""
-    counter = iter(range(in_flight))
-    lock = threading.Lock()
-
-    def name_slot() -> None:
-        with lock:
-            _SLOT.k = next(counter)
-
     todo = list(reversed(jobs))
     running: set[Future] = set()
     cancel = threading.Event()
-    with ThreadPoolExecutor(max_workers=in_flight, thread_name_prefix="episode", initializer=name_slot) as pool:
+    with _episode_pool(in_flight) as pool:
         try:
             while todo or running:
                 while todo and len(running) < in_flight:
@@ -339,16 +344,7 @@ def _worker_main(conn, log_level: int, in_flight: int = 1) -> None:
         with send_lock:
             conn.send(msg)
 
-    pool = None
-    if in_flight > 1:
-        counter = iter(range(in_flight))
-        lock = threading.Lock()
-
-        def name_slot() -> None:
-            with lock:
-                _SLOT.k = next(counter)
-
-        pool = ThreadPoolExecutor(max_workers=in_flight, thread_name_prefix="episode", initializer=name_slot)
+    pool = _episode_pool(in_flight) if in_flight > 1 else None
     try:
         while True:
             job = conn.recv()
