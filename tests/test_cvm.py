@@ -242,3 +242,13 @@ def test_full_panorama_at_both_sizes_updates_and_reads_back():
         np.testing.assert_allclose(r, scores)  # each direction reads back its own part only
         assert np.array_equal(np.argsort(r), np.argsort(scores))
     assert np.allclose(reads[0], reads[1], atol=0.05)
+
+
+def test_mark_visited_zeroes_a_band_along_the_path():
+    cvm = CuriosityValueMap(CVMConfig(visited_radius=0.5), centre=(0.0, 0.0))
+    cvm.mark_visited([(0.0, 0.0), (2.0, 0.0), (2.0, 2.0)])
+    assert cvm.value_at(1.0, 0.0) == 0.0 and cvm.value_at(1.0, 0.4) == 0.0
+    assert cvm.value_at(1.0, 0.7) == 10.0 and cvm.value_at(1.0, -0.7) == 10.0
+    assert cvm.value_at(2.0, 1.0) == 0.0 and cvm.value_at(2.7, 1.0) == 10.0
+    cvm.mark_visited([(-3.0, -3.0)])
+    assert cvm.value_at(-3.0, -3.0) == 0.0 and cvm.value_at(-3.0, -2.3) == 10.0

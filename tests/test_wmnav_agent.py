@@ -151,7 +151,9 @@ def test_direction_follows_the_cvm_where_raw_scores_disagree():
         chosen[preset] = rec.direction
         assert in_view(stack.actions[-1], ANGLES[rec.direction])
         if preset == "d":
-            assert rec.cvm_values[0] == pytest.approx(2.0) and rec.cvm_values[3] == pytest.approx(7.0)
+            # (the disc the robot stands on is visited: 0 in every direction's read-back)
+            assert rec.cvm_values[0] == pytest.approx(2.0, abs=0.3)
+            assert rec.cvm_values[3] == pytest.approx(7.0, abs=0.8)
     assert chosen == {"d": 3, "a": 0}
 
 
@@ -366,17 +368,34 @@ def test_presets_without_the_proposer_ask_the_stop_vlm():
     assert rec.stop and rec.stop_reason == "stop_vlm" and vlm.count("goal_action") == 0
 
 
-# -- preset g: the explored layer in the read-back -------------------------------------------
-def test_preset_g_prefers_unexplored_directions_on_equal_scores():
+# -- preset g: the frontier term in the direction choice -------------------------------------
+def test_preset_g_prefers_the_direction_of_a_frontier_on_equal_scores():
     vlm = ScriptedVLM(predict=predict([[5, 5, 5, 5, 5, 5]]), explore_action=explore_first,
                       plan=always({"subtask": "explore", "goal_flag": False}))
     stack = FakeStack()
-    occ = OccupancyMap.from_layout(np.zeros((200, 200), np.int8), (-5.0, -5.0))
-    ex = occ.explored
-    ex[:, :] = True
-    ex[:, 100:] = False  # x > 0 unexplored
-    ex[:100, :] = True    # except y < 0
-    stack.occupancy = occ
-    rec = agent_for("g", vlm, stack).step()
-    assert rec.direction in (0, 1)  # 30 or 90 degrees: x > 0 or y > 0 with the unexplored cells
-    assert rec.cvm_values[rec.direction] > rec.cvm_values[3]
+    state = np.full((200, 200), -1, np.int8)  # 10 x 10 m around the robot, unknown
+    state[60:140, 60:140] = 0                 # known floor x, y in [-2, 2]
+    state[58:60, 58:142] = state[140:142, 58:142] = 1  # walls at y = -2 and y = +2
+    state[58:142, 58:60] = 1                  # and at x = -2: the only frontier is at x = +2
+    stack.occupancy = OccupancyMap.from_layout(state, (-5.0, -5.0))
+    for preset in ("g", "f"):
+        agent = agent_for(preset, vlm, stack)
+        rec = agent.step()
+        if preset == "g":
+            assert rec.direction in (0, 5)  # 30 or 330 degrees: towards x = +2
+            assert rec.cvm_values[rec.direction] > rec.cvm_values[2] + 1.0
+        else:  # the paper's read-back alone: all equal, the first direction
+            assert len(set(np.round(rec.cvm_values, 3))) == 1
+
+
+def test_the_driven_path_is_visited_and_reads_zero():
+    vlm = ScriptedVLM(predict=predict([[5, 9, 5, 5, 5, 5]]), explore_action=explore_first,
+                      stop=always({"stop": False}))
+    stack = FakeStack(move=True)
+    agent = agent_for("d", vlm, stack)
+    agent.step()
+    a = stack.actions[-1]
+    assert a.r > 1.0
+    assert agent.cvm.value_at(0.0, 0.0) == 0.0  # the start, and the way driven
+    mid = (0.5 * a.r * math.cos(a.theta), 0.5 * a.r * math.sin(a.theta))
+    assert agent.cvm.value_at(*mid) == 0.0

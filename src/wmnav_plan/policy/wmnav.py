@@ -69,9 +69,14 @@ class WMNavConfig:
     fallback_move: float = 0.2
     """Forward move when ReasonVLM's reply cannot be parsed, metres (WMNav's)."""
     frontier_weight: float = 0.0
-    """Beyond the paper (preset g): weight of the unexplored share of a direction's area in
-    the direction choice, read from the occupancy map's explored layer (0 = the paper's
-    read-back alone)."""
+    """Beyond the paper (preset g): weight of the frontier term in the direction choice:
+    value = (1 - w) CVM read-back + w 10 F, F in [0, 1] the best frontier of the occupancy map
+    (known free floor next to unknown space) within the direction's sector, weighted by its
+    size and nearness (0 = the paper's read-back alone)."""
+    frontier_range: float = 5.0
+    """Distance scale of the frontier term: a frontier d metres away counts exp(-d / this)."""
+    frontier_full_cells: int = 40
+    """A frontier group of this many cells counts in full; smaller ones in proportion."""
     history_steps: int = 5
     """Earlier steps written into the text-image memory prompt."""
     mosaic_width: int = MOSAIC_WIDTH
@@ -214,6 +219,9 @@ class WMNavAgent:
         rec.action = (action.r, action.theta)
         rep = stack.execute(action)
         rec.execution = summarise_execution(rep)
+        if cfg.memory == "cvm":  # regions visited (and found without the goal) get 0
+            path = [(e[1], e[2]) for e in rep.executed] or [(stack.pose.x, stack.pose.y)]
+            self.cvm.mark_visited([(pose.x, pose.y)] + path)
         rec.timing["execute"] = time.perf_counter() - t
         return rec
 
@@ -281,7 +289,7 @@ class WMNavAgent:
             values = np.asarray(self.cvm.read(areas), float)
             if cfg.frontier_weight > 0:
                 values = ((1.0 - cfg.frontier_weight) * values
-                          + cfg.frontier_weight * cfg.cvm.goal_score * self._unexplored(areas))
+                          + cfg.frontier_weight * cfg.cvm.goal_score * self._frontier_term(pano, pose))
             rec.cvm_values = [float(v) for v in values]
             free = free & areas.nonempty
         else:
@@ -298,29 +306,35 @@ class WMNavAgent:
                                 f"{explanations[best] or 'no explanation'}")
         return best, scores, explanations, located
 
-    def _unexplored(self, areas) -> np.ndarray:
-        """(K,) share of each direction's own CVM cells outside the occupancy map's explored
-        layer (0..1)."""
-        occ = self.stack.occupancy
-        owner = self.cvm.owners(areas)
-        i0, i1, j0, j1 = areas.window
-        x0, y0 = self.cvm.origin
-        res = self.cvm.resolution
-        out = np.zeros(len(areas.masks))
-        if occ.explored.size == 0:
-            return out + 1.0
-        h, w = occ.shape
-        for k, m in enumerate(areas.masks):
-            ii, jj = np.nonzero(m & (owner == k))
-            if len(ii) == 0:
-                continue
-            xs = x0 + (jj + j0 + 0.5) * res
-            ys = y0 + (ii + i0 + 0.5) * res
-            ci, cj = occ.cells(xs, ys)
-            inb = (ci >= 0) & (ci < h) & (cj >= 0) & (cj < w)
-            ex = np.zeros(len(xs), bool)
-            ex[inb] = occ.explored[ci[inb], cj[inb]]
-            out[k] = 1.0 - float(ex.mean())
+    def _frontier_term(self, pano: Panorama, pose) -> np.ndarray:
+        """(K,) per direction, the best frontier group of the occupancy map in its sector
+        (bearing within half the heading spacing): min(1, cells / frontier_full_cells) x
+        exp(-distance / frontier_range); 0 without one."""
+        from scipy import ndimage
+
+        from .frontier import frontier_mask
+
+        cfg, occ = self.config, self.stack.occupancy
+        out = np.zeros(len(pano.views))
+        if occ.state.size == 0:
+            return out
+        labels, n = ndimage.label(frontier_mask(occ), structure=np.ones((3, 3), int))
+        if n == 0:
+            return out
+        idx = np.arange(1, n + 1)
+        sizes = ndimage.sum_labels(np.ones(labels.shape), labels, idx)
+        cents = np.array(ndimage.center_of_mass(np.ones(labels.shape), labels, idx)).reshape(-1, 2)
+        wx = occ.origin[0] + (cents[:, 1] + 0.5) * occ.resolution
+        wy = occ.origin[1] + (cents[:, 0] + 0.5) * occ.resolution
+        d = np.hypot(wx - pose.x, wy - pose.y)
+        value = np.minimum(1.0, sizes / cfg.frontier_full_cells) * np.exp(-d / cfg.frontier_range)
+        bearing = np.arctan2(wy - pose.y, wx - pose.x) - pose.yaw
+        half = math.pi / len(pano.views)
+        for k, v in enumerate(pano.views):
+            gap = np.abs((bearing - v.yaw_offset + math.pi) % (2 * math.pi) - math.pi)
+            inside = gap <= half
+            if inside.any():
+                out[k] = float(value[inside].max())
         return out
 
     def _goal_stage(self, rec: StepRecord, view: CameraView, nav, located: tuple[float, float] | None) -> None:

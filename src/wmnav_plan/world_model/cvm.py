@@ -18,7 +18,10 @@ where the goal is directly visible get 10", the rest fused by min(old, new)):
   could never raise a cell, so a place once scored low and later showing the goal would
   never win);
 - every other cell: min(old, new) - a low score sticks. A 0 comes from the predictor: a
-  direction with no way on, or whose visible room is seen whole and holds no goal.
+  direction with no way on, or whose visible room is seen whole and holds no goal;
+- `mark_visited` sets the cells along the path the robot drove (within visited_radius) to
+  0: regions visited and found without the goal (a way back reads low, so the agent does
+  not turn back and forth between two places that both scored well from afar).
 Read-back: the mean CVM value over each direction's own part of its area (the same split,
 from the current pose; the paper reads back the whole area, whose overlap with the
 neighbours would again average a goal with empty floor); an empty area reads 0 (no way on). `reset_disc` puts a located goal's surroundings
@@ -70,6 +73,8 @@ class CVMConfig:
     """Rays stop at min(free distance, this), metres."""
     goal_reset_radius: float = 1.0
     """Default radius of reset_disc (around a located goal), metres."""
+    visited_radius: float = 0.75
+    """Cells within this distance of the driven path are "visited" and set to 0, metres."""
     goal_score: float = 10.0
     """The score that means "the goal is visible this way": its area is set to this value
     whatever it held before (paper: regions where the goal is directly visible get 10)."""
@@ -269,6 +274,31 @@ class CuriosityValueMap(Gridded):
         if not ok.any():
             raise ValueError("no direction has a navigable area (every view is blocked)")
         return int(np.argmax(np.where(ok, values, -np.inf)))
+
+    def mark_visited(self, points: np.ndarray | Sequence[tuple[float, float]], radius: float | None = None) -> None:
+        """Set the cells within `radius` (default visited_radius) of the polyline through
+        world `points` (N, 2) to 0 (min-fused): visited and found without the goal."""
+        pts = np.asarray(points, float).reshape(-1, 2)
+        if self._frame is None or len(pts) == 0:
+            return
+        r = self.config.visited_radius if radius is None else float(radius)
+        res, (x0, y0) = self.resolution, self.origin
+        canvas_lo = np.floor((pts.min(axis=0) - r - (x0, y0)) / res).astype(int) - 1
+        canvas_hi = np.ceil((pts.max(axis=0) + r - (x0, y0)) / res).astype(int) + 2
+        j0, i0 = np.maximum(canvas_lo, 0)
+        j1, i1 = np.minimum(canvas_hi, self._n)
+        if i1 <= i0 or j1 <= j0:
+            return
+        mask = np.zeros((i1 - i0, j1 - j0), np.uint8)
+        px = np.round(((pts[:, 0] - x0) / res - 0.5 - j0) * 16).astype(np.int64)
+        py = np.round(((pts[:, 1] - y0) / res - 0.5 - i0) * 16).astype(np.int64)
+        thick = max(1, int(round(2 * r / res)))
+        if len(pts) == 1:
+            cv2.circle(mask, (int(px[0]), int(py[0])), int(round(r / res * 16)), 1, -1, cv2.LINE_8, shift=4)
+        else:
+            cv2.polylines(mask, [np.stack([px, py], axis=1).astype(np.int32)], False, 1, thick, cv2.LINE_8, shift=4)
+        win = self._values[i0:i1, j0:j1]
+        win[mask.astype(bool)] = 0.0
 
     def reset_disc(self, x: float, y: float, radius: float | None = None) -> None:
         """Set cells whose centres are within `radius` (default goal_reset_radius) metres of
