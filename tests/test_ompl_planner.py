@@ -95,6 +95,75 @@ def test_grid_search_unreachable() -> None:
         shortest_path_length(two_rooms(), START, (2.1, 2.2))  # inside the table
 
 
+def test_grid_search_never_steps_through_a_thin_wall_or_a_diagonal_seam() -> None:
+    """A one-cell wall with a door at its far end, and a one-cell staircase wall (8-connected
+    cells touching only at corners): the search goes round both, to the door."""
+    h, w = 80, 80
+    for kind in ("straight", "staircase"):
+        blocked = np.zeros((h, w), dtype=bool)
+        if kind == "straight":
+            blocked[:, 40] = True
+        else:
+            for k in range(w):
+                blocked[k, k] = True  # the diagonal i == j
+        blocked[h - 4:, :] = False  # the door: the top four rows are open
+        g = GridMap(blocked, RES)
+        start, goal = (1.0, 3.03), (3.02, 1.0)  # on either side, far from the door (no corner on the line)
+        res = shortest_path(g, start, goal)
+        assert res.found and np.max(res.path[:, 1]) > (h - 4) * RES, kind  # through the door
+        assert_collision_free(g, res.path)
+        assert res.length > 2 * ((h - 4) * RES - 3.0), kind
+
+
+def test_grid_search_raw_path_is_an_8_connected_cell_path() -> None:
+    """The unsmoothed path's length lies between the smoothed one and its 8-connected bound
+    (diagonal steps cost sqrt(2) cells, no more)."""
+    h, w = 120, 120
+    blocked = np.zeros((h, w), dtype=bool)
+    blocked[20:100, 60] = True
+    g = GridMap(blocked, RES)
+    res = shortest_path(g, (0.5, 3.0), (5.5, 2.6))
+    assert res.length < res.raw_length <= res.length * (math.sqrt(2) * 0.5 + 0.5) * 1.09 + 2 * RES
+    octile = lambda a, b: (max(abs(a[0] - b[0]), abs(a[1] - b[1])) + (math.sqrt(2) - 1)  # noqa: E731
+                           * min(abs(a[0] - b[0]), abs(a[1] - b[1])))
+    corner_top, corner_bottom = (3.0, 5.05), (3.0, 0.95)
+    bound = min(octile((0.5, 3.0), c) + octile(c, (5.5, 2.6)) for c in (corner_top, corner_bottom))
+    assert res.raw_length <= bound + 4 * RES
+
+
+def test_grid_search_hugs_a_round_obstacle_near_the_analytic_optimum() -> None:
+    """Start and goal 3 m either side of a disc of radius 1 m: tangent, arc, tangent."""
+    h, w = 160, 200
+    ii, jj = np.mgrid[0:h, 0:w]
+    cx, cy, r = 5.0, 4.0, 1.0
+    blocked = np.hypot((jj + 0.5) * RES - cx, (ii + 0.5) * RES - cy) < r
+    g = GridMap(blocked, RES)
+    d = 3.0
+    res = shortest_path(g, (cx - d, cy), (cx + d, cy))
+    optimum = 2 * math.sqrt(d * d - r * r) + r * (math.pi - 2 * math.acos(r / d))
+    assert optimum * 0.99 <= res.length <= optimum * 1.01
+    assert len(res.path) > 4  # it follows the arc with several vertices
+    assert_collision_free(g, res.path)
+
+
+def test_nearest_free_cell_matches_brute_force() -> None:
+    rng = np.random.default_rng(3)
+    blocked = rng.random((30, 40)) < 0.7
+    g = GridMap(blocked, 0.1, origin=(-1.0, 2.0))
+    free_i, free_j = np.nonzero(~blocked)
+    cx, cy = -1.0 + (free_j + 0.5) * 0.1, 2.0 + (free_i + 0.5) * 0.1
+    for x, y in rng.uniform((-1.5, 1.5), (3.5, 5.5), size=(200, 2)):  # inside and outside the grid
+        got = g.nearest_free_cell(float(x), float(y))
+        d = np.hypot(cx - x, cy - y)
+        gx, gy = g.to_world(*got)
+        assert not blocked[got] and math.hypot(gx - x, gy - y) == pytest.approx(float(d.min()), abs=1e-9), (x, y)
+    mask = np.zeros_like(blocked)
+    mask[:, 20:] = True
+    got = g.nearest_free_cell(-0.95, 2.05, mask=mask)
+    assert got[1] >= 20 and not blocked[got]
+    assert GridMap(np.ones((3, 3), dtype=bool), 0.1).nearest_free_cell(0.1, 0.1) is None
+
+
 # ------------------------------------------------------------------- OMPL
 def test_rrtconnect_path_collision_free_and_near_optimal(rooms: GridMap, optimum: float) -> None:
     planner = OMPLPlanner(PlannerConfig(seed=7))
