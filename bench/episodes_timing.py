@@ -3,7 +3,7 @@
     python bench/episodes_timing.py [--generated N] [--procthor N] [--per-house K] [--seed S]
 
 Uses generated houses when `wmnav_sim.house.generator` exists and the shared ProcTHOR houses
-(/work/shared/procthor/houses; else the 8 shipped with wmnav_sim) when the importer (`wmnav_sim.house.procthor`) exists.
+(../shared/procthor/houses beside the checkout; else the 8 shipped with wmnav_sim) when the importer (`wmnav_sim.house.procthor`) exists.
 Per house it times loading/generating the house and `generate_episodes` (nav grid, goal
 regions, view points, sampling), then prints medians and the 90th percentiles, seconds.
 """
@@ -22,7 +22,7 @@ from wmnav_sim.episodes.scenes import gen_scene_id, generated_house
 from wmnav_sim.house.io import load_house
 from wmnav_sim.house.model import HouseError
 
-PROCTHOR = Path("/work/shared/procthor/houses")
+PROCTHOR = Path(__file__).resolve().parents[2] / "shared" / "procthor" / "houses"
 
 
 def _have(module: str) -> bool:

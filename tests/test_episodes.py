@@ -345,8 +345,7 @@ def test_resolve_scene_errors(tmp_path):
         resolve_scene("nothing.json", tmp_path / "d.json.gz")
 
 
-def test_generated_houses_if_generator_exists(tmp_path):
-    pytest.importorskip("wmnav_sim.house.generator")
+def test_generated_houses(tmp_path):
     out = tmp_path / "gen.json.gz"
     assert _run(["--generate", "2", "--seed", "1", "--per-house", "3", "--out", str(out)]) == 0
     ds = load_dataset(out)

@@ -232,7 +232,7 @@ def test_config_is_used():
 @pytest.fixture(scope="module")
 def shared() -> dict[str, tuple[dict, House | HouseError]]:
     """Raw JSON and the imported house (or the importer's error), by name: every shipped house,
-    plus every shared house when /work/shared is there (names overlap: shared wins, same file)."""
+    plus every shared house when ../shared (beside the checkout) is there (names overlap: shared wins, same file)."""
     out: dict[str, tuple[dict, House | HouseError]] = {}
     refs = [PREFIX + n for n in shipped_names()] + SHARED_FILES
     for ref in refs:

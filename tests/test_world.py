@@ -257,26 +257,20 @@ def test_robot_reset_pose(open_env):
 
 # -- other house sources -----------------------------------------------------------------------
 def _other_houses():
-    out = []
-    try:
-        from wmnav_sim.house.generator import generate_house
-    except ImportError:
-        generate_house = None
-    if generate_house is not None:
-        out += [(f"gen{s}", lambda s=s: generate_house(s)) for s in range(4)]
+    """Four generated houses and four of the ProcTHOR houses shipped with wmnav_sim: always
+    there, so every case runs on every machine."""
+    from wmnav_sim.house.generator import generate_house
+
+    out = [(f"gen{s}", lambda s=s: generate_house(s)) for s in range(4)]
     from wmnav_sim.house.io import load_house
     from wmnav_sim.house.shipped import shipped_names
     out += [(n, lambda n=n: load_house(f"procthor:{n}")) for n in shipped_names()[:4]]
     return out
 
 
-@pytest.mark.parametrize("name,make", _other_houses() or [pytest.param("none", None, marks=pytest.mark.skip)])
+@pytest.mark.parametrize("name,make", _other_houses())
 def test_generated_and_procthor_houses_build_and_drive(name, make):
-    from wmnav_sim.house.model import HouseError
-    try:
-        house = make()
-    except HouseError as e:          # an importer rejection is the importer's business
-        pytest.skip(f"{name}: {e}")
+    house = make()  # the shipped houses are ones the importer accepts: a rejection is a failure
     from wmnav_plan.interfaces import CameraSpec
     with SimEnv(SimConfig(camera=CameraSpec(width=96, height=72))) as env:
         env.reset(house)             # the house's start is free in the physics too
