@@ -126,6 +126,38 @@ def test_stuck_backs_off_rotates_and_gives_up_after_replans():
     assert rep.recoveries.count("back_off") == 2 and "rotate" in rep.recoveries
 
 
+class HiddenWallRobot(KinematicRobot):
+    """A robot facing a wall it cannot see (nearer than the camera's min_depth, so not in the
+    map): a contact whenever its front passes x = wall_x."""
+
+    def __init__(self, pose: Pose2D, wall_x: float) -> None:
+        super().__init__(pose)
+        self.wall_x = wall_x
+        self.touches = 0
+
+    def step(self, cmd: VelocityCommand) -> StepResult:
+        res = super().step(cmd)
+        if self.pose.x + self.spec.radius > self.wall_x:
+            self.pose = Pose2D(self.wall_x - self.spec.radius, self.pose.y, self.pose.yaw)
+            self.touches += 1
+            return StepResult(res.time, res.odometry, res.pose_fix, 1)
+        return res
+
+
+def test_a_goal_to_the_side_turns_in_place_first():
+    """The ProcTHOR contacts: the robot 0.06 m from a wall it faces (invisible: nearer than the
+    depth camera measures), the goal 2 m to its right. It turns in place to the path first and
+    never touches the wall; a goal ahead needs no turn."""
+    robot = HiddenWallRobot(Pose2D(0.0, 0.0, 0.0), wall_x=0.24)
+    rep = make(robot, open_map()).execute(PolarAction(2.0, -math.pi / 2))
+    assert rep.reached and rep.collisions == 0 and robot.touches == 0, rep.detail
+    assert rep.turns_first == 1 and math.dist((robot.pose.x, robot.pose.y), (0.0, -2.0)) < 0.15
+    off = make(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), open_map(), turn_first_deg=None)
+    assert off.execute(PolarAction(2.0, -math.pi / 2)).turns_first == 0
+    straight = make(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), open_map()).execute(PolarAction(1.5, 0.3))
+    assert straight.reached and straight.turns_first == 0
+
+
 def test_trajopt_failure_falls_back_to_the_plain_path(monkeypatch):
     robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
     ex = make(robot, open_map())

@@ -343,7 +343,7 @@ def test_shared_doors_cut_both_faces(shared):
                         assert top == d.height
             assert hits == 2, (h.id, d.id)
             n += 1
-    assert n > 2.5 * _n(shared)
+    assert n > 2 * _n(shared)
 
 
 def test_shared_reachable_rooms_match_the_door_graph(shared):

@@ -100,6 +100,8 @@ class ExecutionReport:
     """Forward views captured and integrated during the execution."""
     looks_skipped: int = 0
     """Rechecks without a capture: the rest of the path ran through mapped space."""
+    turns_first: int = 0
+    """Turns in place to the path's direction before a trajectory (optimising executor)."""
     detail: str = ""
     wall_s: float = 0.0
 

@@ -10,6 +10,15 @@ and replans if the rest of its path now crosses an inflated obstacle. With `look
 passes within the inflation radius of unknown cells: through space already mapped a new view
 would only repeat what the map holds (each skipped capture is counted in the report).
 
+Turning first: when the planned path leaves in a direction more than `turn_first_deg` from the
+robot's heading, the robot turns in place to it before the trajectory starts. Otherwise the
+optimised trajectory (free within its trust discs, up to trust_radius_max wide where the map
+looks clear) sweeps a forward arc while turning, through space the camera cannot have seen: a
+wall nearer than the depth camera's min_depth leaves no reading, so it stays unknown (free for
+planning). This was the cause of the contacts in ProcTHOR episodes: a start (or a stop)
+facing a wall 0.2-0.3 m away, then a goal to the side; the arc hit the wall, and every replan
+repeated it.
+
 Recovery, never an exception: no path -> rotate in place towards the goal and report
 "no_path"; trajectory optimisation failed -> track the OMPL path with a plain time
 parametrisation (counted as a "trajopt" fallback); MPC solver failure -> its IPOPT fallback
@@ -59,6 +68,11 @@ class ExecutorConfig:
     timeout_factor: float = 2.0
     """Give up after timeout_factor x the trajectory duration + timeout_margin_s."""
     timeout_margin_s: float = 5.0
+    turn_first_deg: float | None = 45.0
+    """Turn in place to the path's initial direction when it is more than this from the
+    heading, degrees (None = never; see the module docstring)."""
+    turn_first_lookahead: float = 0.3
+    """The path's initial direction is towards its first point this far from the robot, metres."""
 
 
 class OptimisingExecutor:
@@ -150,6 +164,9 @@ class OptimisingExecutor:
         rep.planned_paths.append(plan.path)
         if math.hypot(plan.goal_used[0] - p.x, plan.goal_used[1] - p.y) < cfg.goal_tolerance:
             return "reached"
+        if not self._turn_first(plan.path, rep):
+            return "collision"
+        p = d.pose
         x0 = np.array([p.x, p.y, p.yaw, d.v_meas, d.omega_meas])
         with Stopwatch() as sw:
             traj = self.trajopt.solve(grid, plan.path, x0)
@@ -162,6 +179,26 @@ class OptimisingExecutor:
             rep.detail += f" trajopt: {traj.status};"
             ref = _plain_reference(plan.path, x0, self.trajopt.config)
         return self._track(ref, plan.goal_used, grid, rep)
+
+    def _turn_first(self, path: np.ndarray, rep: ExecutionReport) -> bool:
+        """Turn in place towards the path's initial direction if it is more than
+        turn_first_deg off the heading; False when the turn ended in a contact."""
+        d, cfg = self.driver, self.config
+        if cfg.turn_first_deg is None:
+            return True
+        p = d.pose
+        far = np.flatnonzero(np.hypot(path[:, 0] - p.x, path[:, 1] - p.y) >= cfg.turn_first_lookahead)
+        tx, ty = path[far[0]] if len(far) else path[-1]
+        if math.hypot(tx - p.x, ty - p.y) < 1e-6:
+            return True
+        err = math.remainder(math.atan2(ty - p.y, tx - p.x) - p.yaw, 2.0 * math.pi)
+        if abs(err) <= math.radians(cfg.turn_first_deg):
+            return True
+        n0 = rep.collisions
+        d.rotate_by(rep, err)
+        d.stop(rep)
+        rep.turns_first += 1
+        return rep.collisions == n0
 
     def _track(self, ref, goal: tuple[float, float], grid: GridMap, rep: ExecutionReport) -> str:
         d, cfg, mpc = self.driver, self.config, self.mpc

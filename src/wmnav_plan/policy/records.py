@@ -80,7 +80,7 @@ def summarise_execution(rep: ExecutionReport) -> dict[str, Any]:
         "executor": rep.executor, "reached": rep.reached, "reason": rep.reason,
         "goal": list(rep.goal), "goal_used": list(rep.goal_used) if rep.goal_used else None,
         "collisions": rep.collisions, "replans": rep.replans, "recoveries": rep.recoveries,
-        "fallbacks": rep.fallbacks, "looks": rep.looks, "looks_skipped": rep.looks_skipped, "duration_s": rep.duration_s, "path_length_m": rep.path_length,
+        "fallbacks": rep.fallbacks, "looks": rep.looks, "looks_skipped": rep.looks_skipped, "turns_first": rep.turns_first, "duration_s": rep.duration_s, "path_length_m": rep.path_length,
         "ompl_ms": med(rep.ompl_ms), "traj_ms": med(rep.traj_ms), "mpc_ms": med(rep.mpc_ms),
         "tracking_rmse_m": rep.tracking_rmse, "wall_s": rep.wall_s, "detail": rep.detail.strip(),
     }
