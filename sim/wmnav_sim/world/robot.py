@@ -34,8 +34,11 @@ class DriveConfig:
 
     wheel_radius: float = 0.05
     """Driven wheel radius, metres."""
-    wheel_base: float = 0.30
-    """Distance between the two driven wheels' contact points (track), metres."""
+    wheel_base: float = 0.26
+    """Distance between the two driven wheels' contact points (track), metres. The wheels
+    (spheres) must stay inside the footprint, wheel_base / 2 + wheel_radius <= RobotSpec.radius:
+    with 0.30 they reached 0.20 m from the axis, 2 cm past the 0.18 m disc that the planner, the
+    nav grid and the episode starts assume, and touched furniture while turning in place."""
     caster_radius: float = 0.025
     """Caster sphere radius, metres."""
     caster_offset: float = 0.13
@@ -79,6 +82,9 @@ class DiffDriveRobot:
         self.client = client
         self.spec = spec
         self.drive = drive or DriveConfig()
+        reach = self.drive.wheel_base / 2.0 + self.drive.wheel_radius
+        if reach > spec.radius + 1e-9:
+            raise ValueError(f"wheels reach {reach:.3f} m from the axis, beyond the robot radius {spec.radius} m")
         self.body = self._create()
 
     # -- construction --------------------------------------------------------------------
