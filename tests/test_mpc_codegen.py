@@ -69,12 +69,13 @@ def test_generated_solver_tracks_in_closed_loop(c_mpc) -> None:
 
 @needs_cc
 def test_library_is_compiled_once_per_problem_and_cached(c_mpc, cache) -> None:
-    libs = sorted(cache.glob("*/libwmnav_mpc.so"))
-    assert len(libs) == 1
-    mtime = libs[0].stat().st_mtime_ns
+    lib = c_mpc._primary.path
+    assert lib.parent.parent == cache and lib.exists()
+    mtime = lib.stat().st_mtime_ns
     again = MPCController(replace(c_mpc.config, v_max=0.4))  # limits are runtime bounds: same library
-    assert again.backend == "c" and sorted(cache.glob("*/libwmnav_mpc.so")) == libs
-    assert libs[0].stat().st_mtime_ns == mtime
+    assert again.backend == "c" and again._primary.path == lib and lib.stat().st_mtime_ns == mtime
+    other = MPCController(replace(c_mpc.config, horizon=5, max_iter=1))  # another problem: its own library
+    assert other.backend == "c" and other._primary.path != lib and other._primary.path.parent.parent == cache
 
 
 def test_no_compiler_falls_back_to_the_interpreted_solver_logged_once(tmp_path, caplog) -> None:

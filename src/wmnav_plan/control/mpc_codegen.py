@@ -129,6 +129,8 @@ class CSolver:
     caller checks the residuals."""
 
     def __init__(self, lib_path: Path, arrays_in: list[np.ndarray], nx: int, ng: int, npar: int) -> None:
+        self.path = Path(lib_path)
+        """The compiled library in the cache."""
         lib = ctypes.CDLL(str(lib_path))
         lib.wmnav_mpc_new.restype = ctypes.c_void_p
         lib.wmnav_mpc_new.argtypes = []
