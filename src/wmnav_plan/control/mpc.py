@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from pathlib import Path
 from dataclasses import dataclass
@@ -46,6 +47,9 @@ log = logging.getLogger(__name__)
 
 NZ = 7
 """Variables per stage in the NLP's vector: the state (5) then the control (2)."""
+_IPOPT_LOCK = threading.Lock()
+"""CasADi releases the GIL during a solve, and IPOPT with MUMPS is not thread-safe
+(coin-or/Ipopt#733): controllers stepped on several threads take turns at IPOPT."""
 
 
 class Reference(Protocol):
@@ -456,7 +460,11 @@ class MPCController:
         """Run one solver; the solution if it reports success and passes the checks (a
         solver that reports success on a solution failing them counts in `rejections`)."""
         try:
-            success = solver()
+            if solver is self._ipopt or self.config.solver == "ipopt":
+                with _IPOPT_LOCK:
+                    success = solver()
+            else:
+                success = solver()
         except RuntimeError as err:  # a solver may throw on bad input
             log.warning("MPC solver raised: %s", err)
             return None
