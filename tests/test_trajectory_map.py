@@ -148,6 +148,11 @@ def test_adjust_keeps_goal_and_blocked_scores():
     s, text = adjust_direction(7, "A hallway.", back, MemoryMapConfig(path_penalty=4.0))
     assert s == 3 and "came from this way" in text
     assert adjust_direction(2, "x", back)[0] == 1  # never below 1
+    seen = SectorReading(90, 0.0, 1.0, 0.0)
+    cfg = MemoryMapConfig(seen_penalty=2.0)
+    assert adjust_direction(5, "A room.", seen, cfg, least_seen=1.0) == (5, "A room.")  # all alike seen
+    s, text = adjust_direction(5, "A room.", seen, cfg, least_seen=0.0)
+    assert s == 3 and "already seen up close" in text
 
 
 def _predict(vlm: OfflineVLM, images: list[VLMImage], goal: str = "sofa") -> dict:

@@ -139,7 +139,7 @@ class OfflineVLM:
             score, explanation = d.score, d.explanation
             if memory is not None and int(angle) in memory.sectors:
                 score, explanation = adjust_direction(score, explanation, memory.sectors[int(angle)],
-                                                      self.config.memory_map)
+                                                      self.config.memory_map, memory.least_seen)
             if self.config.score_noise_std > 0:
                 score = int(np.clip(round(score + self._rng.normal(0.0, self.config.score_noise_std)), 0, 10))
             out.append({"angle": int(angle), "score": int(score), "explanation": explanation})

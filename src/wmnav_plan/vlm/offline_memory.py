@@ -18,7 +18,8 @@ Per direction, over the part of an annulus `inner_m`..`radius_m` around the robo
 that direction (each pixel goes to the nearest direction, so six 60-degree sectors), it
 measures the share of the nearby path lying there and the shares of the sector's floor seen
 up close and not seen. A direction holding much of the nearby path is the way the robot came;
-directions back along the path or over floor already seen up close score lower.
+directions back along the path, or over more floor already seen up close than the least seen
+direction, score lower.
 """
 
 from __future__ import annotations
@@ -75,9 +76,13 @@ class MemoryMapConfig:
     path_penalty: float = 3.0
     """Score points taken off a direction holding all of the nearby path (linear in the share)."""
     seen_penalty: float = 1.0
-    """Score points taken off a direction whose floor is all seen up close (linear)."""
-    seen_note_frac: float = 0.5
-    """Seen-up-close share of a sector's floor from which the explanation says so."""
+    """Score points taken off a direction whose floor is all seen up close while another
+    direction's is not seen at all (linear in the excess of its seen share over the least
+    seen direction's: the explored layer covers every view's near floor, so a uniform share
+    says nothing about which way to go)."""
+    seen_note_frac: float = 0.3
+    """Excess seen-up-close share (over the least seen direction's) from which the
+    explanation says the way was already seen."""
 
 
 @dataclass(frozen=True)
@@ -108,6 +113,11 @@ class MapReading:
     """Path pixels in the read annulus around the robot."""
     sectors: dict[int, SectorReading]
     """Angle -> what lies that way."""
+
+    @property
+    def least_seen(self) -> float:
+        """The smallest seen-up-close share over the directions."""
+        return min((s.seen_frac for s in self.sectors.values()), default=0.0)
 
     @property
     def came_from(self) -> int | None:
@@ -212,18 +222,20 @@ def _peak_hue(hues: np.ndarray, hist: np.ndarray) -> float:
 
 
 def adjust_direction(score: int, explanation: str, sector: SectorReading,
-                     cfg: MemoryMapConfig | None = None) -> tuple[int, str]:
+                     cfg: MemoryMapConfig | None = None, least_seen: float = 0.0) -> tuple[int, str]:
     """The direction's score and explanation after looking at the map: the goal in view (10)
     and no way on (0) stay; otherwise minus path_penalty x path share and seen_penalty x
-    seen-up-close share, rounded, never below 1; the explanation names what the map shows."""
+    (seen-up-close share - `least_seen`, the least seen direction's share), rounded, never
+    below 1; the explanation names what the map shows."""
     cfg = cfg or MemoryMapConfig()
     if score >= 10 or score <= 0:
         return score, explanation
-    penalty = int(round(cfg.path_penalty * sector.path_share + cfg.seen_penalty * sector.seen_frac))
+    excess = max(0.0, sector.seen_frac - least_seen)
+    penalty = int(round(cfg.path_penalty * sector.path_share + cfg.seen_penalty * excess))
     notes = []
     if sector.path_share >= cfg.came_from_share:
         notes.append("The map shows the robot came from this way.")
-    elif sector.seen_frac >= cfg.seen_note_frac:
+    elif excess >= cfg.seen_note_frac:
         notes.append("The map shows the floor this way was already seen up close.")
     text = " ".join([explanation] + notes) if notes else explanation
     return max(1, score - penalty), text
