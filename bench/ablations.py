@@ -301,8 +301,8 @@ def open_cells(cells: list[Cell], jobs: dict[str, list], resume: bool) -> list:
             done = c.store.open(config_toml(c.config), resume, lambda old, cfg=c.config: config_diff(cfg, old))
         except StoreError as e:
             raise BenchError(str(e)) from None
-        ids = [j.episode.episode_id for j in jobs[c.set]]
-        c.rows = {r["episode_id"]: r for r in done if r["episode_id"] in set(ids)}
+        ids = {j.episode.episode_id for j in jobs[c.set]}
+        c.rows = {r["episode_id"]: r for r in done if r["episode_id"] in ids}
         c.wanted = len(ids)
         for k, j in enumerate(jobs[c.set]):
             if j.episode.episode_id not in c.rows:
