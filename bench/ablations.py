@@ -427,9 +427,6 @@ def _fmt(m: dict | None, digits: int = 2) -> str:
     return s
 
 
-NO_DETECTOR = (" (requested, but this build_agent has no detector setting: each agent used its own, WMNav and "
-               "VLMnav the VLM, frontier and random the semantic camera)")
-
 ORDERINGS = (("f", ">", "e"), ("e", ">", "d"), ("b", ">", "a"), ("c", "<", "b"))
 """The paper's Table 2 orderings of SR checked as point estimates (issue 10's targets)."""
 
@@ -440,8 +437,7 @@ def markdown(results: dict[str, Any]) -> str:
     st = results["settings"]
     paper = results["paper_table2"]
     lines = ["# WMNav ablations", "",
-             f"Detector `{st['detector']}` for every agent"
-             f"{'' if st['detector_supported'] else NO_DETECTOR}; "
+             f"Detector `{st['detector']}` for every agent; "
              f"{st['steps']} steps, {st['width']}x{st['height']}, sim `{st['sim']}`, executor `{st['executor']}`, "
              f"offline VLM. Commit `{results.get('commit')}`{' (dirty)' if results.get('dirty') else ''}. "
              "SR: Habitat's rule; 95% intervals (Wilson for rates, Student t for means). Paper: WMNav Table 2, "
@@ -608,7 +604,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     from wmnav_plan.cli.eval_cmd import EvalError
-    from wmnav_plan.experiment.eval_runner import detector_supported
     from wmnav_sim.episodes.model import EpisodeError
     from wmnav_sim.house.model import HouseError
 
@@ -621,14 +616,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ablations: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     settings = {"agents": s["agents"], "sets": s["sets"], "detector": args.detector,
-                "detector_supported": detector_supported(), "sim": args.sim, "executor": args.executor,
+                "sim": args.sim, "executor": args.executor,
                 "width": s["width"], "height": s["height"], "steps": args.steps, "limit": args.limit,
                 "generated_houses": args.generated, "generated_rooms": list(GENERATED_ROOMS), "seed": args.seed,
                 "vlm": "offline", "sweep": s["sweep"], "noise_rates": s["noise_rates"],
                 "noise_model": "OfflineVLMConfig.false_detection_prob (seeded per episode)",
                 "workers": args.workers, "episodes_per_house": 1}
-    if not settings["detector_supported"]:
-        log.warning("detector %r%s", args.detector, NO_DETECTOR)
     print(f"{len(cells)} cells, {sum(c.wanted for c in cells)} episodes ({len(todo)} to run) on "
           f"{args.workers} worker{'s' if args.workers > 1 else ''} -> {args.out}", flush=True)
     status = run_jobs(todo, args.workers, cells) if todo else 0

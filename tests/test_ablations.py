@@ -100,7 +100,7 @@ def _cells(abl, tmp_path):
 
 
 def test_results_tables_and_plots_from_synthetic_rows(abl, tmp_path):
-    settings = {"detector": "vlm", "detector_supported": True, "steps": 40, "width": 320, "height": 240,
+    settings = {"detector": "vlm", "steps": 40, "width": 320, "height": 240,
                 "sim": "realistic", "executor": "optimising", "sweep": ["f"], "noise_rates": [0.0, 0.1, 0.2, 0.3]}
     res = abl.build_results(_cells(abl, tmp_path), settings)
     assert not res["complete"]  # cell "a" wants 8 episodes and has 6
@@ -130,14 +130,14 @@ def test_results_tables_and_plots_from_synthetic_rows(abl, tmp_path):
 
 
 def test_orderings_are_checked_on_point_estimates(abl, tmp_path):
-    settings = {"detector": "semantic", "detector_supported": False, "steps": 40, "width": 320, "height": 240,
+    settings = {"detector": "semantic", "steps": 40, "width": 320, "height": 240,
                 "sim": "realistic", "executor": "optimising", "sweep": [], "noise_rates": [0.0]}
     cells = [c for c in _cells(abl, tmp_path) if not c.rate]
     b = abl.Cell("procthor", "b", 0.0, EvalConfig(preset="b"), tmp_path / "b", cells[0].info)
     b.rows, b.wanted = {r["episode_id"]: r for r in _rows(6, 6)}, 6
     md = abl.markdown(abl.build_results(cells + [b], settings))
     assert "b > a: does not hold (0.17 vs 0.33)" in md
-    assert "requested, but this build_agent has no detector setting" in md
+    assert "Detector `semantic` for every agent" in md
     assert "Hallucination sweep" not in md
 
 

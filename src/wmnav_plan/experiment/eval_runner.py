@@ -217,16 +217,6 @@ def row_key(row: dict[str, Any]) -> tuple[str, str]:
     return row["episode_id"], row.get("job", "")
 
 
-def detector_supported() -> bool:
-    """Whether policy.presets.build_agent takes the shared `detector` setting (without it,
-    the baselines keep their own semantic detector whatever EvalConfig.detector says)."""
-    import inspect
-
-    from wmnav_plan.policy.presets import build_agent
-
-    return "detector" in inspect.signature(build_agent).parameters
-
-
 ROW_KEYS = ("episode_id", "scene_id", "object_category", "success", "spl", "soft_spl", "distance_to_goal",
             "steps", "path_length", "collisions", "failure_cause", "vlm_calls", "parse_failures",
             "success_lenient", "spl_lenient", "geodesic_distance", "stopped", "tokens_in", "tokens_out",
