@@ -68,6 +68,14 @@ def test_procthor_houses_from_the_shared_directory(abl, tmp_path):
     assert len(house.rooms) >= 1
 
 
+def test_procthor_falls_back_to_the_shipped_houses(abl, tmp_path, monkeypatch):
+    monkeypatch.setattr(abl, "SHARED", tmp_path / "absent")
+    sources = abl.procthor_sources()
+    assert sources and all(isinstance(src, str) and src.startswith("procthor:") for _, src in sources)
+    sid, house = next(iter(abl.house_stream(abl.DatasetSpec("procthor"), tmp_path / "episodes.json.gz")))
+    assert sid == sources[0][1] and len(house.rooms) >= 1  # the reference is the scene id
+
+
 def _rows(n, success_every, moves=4, backs=1, fp_every=0):
     out = []
     for i in range(n):
