@@ -263,11 +263,16 @@ class SimEnv:
         """Apply (v, omega) clipped to the speed, turn-rate and acceleration limits for one
         control period. The wheel targets ramp linearly from the previous command to the new
         one over the period's physics steps."""
+        return self.advance(cmd, self.substeps)
+
+    def advance(self, cmd: VelocityCommand, substeps: int) -> StepResult:
+        """`step` over `substeps` physics steps instead of one control period (the real-time
+        base runs shorter periods); the acceleration limits apply over that time."""
         robot, tracker, _ = self._require()
-        v, w = clip_command(cmd, self._cmd, self.spec)
+        n, dt_phys = max(1, int(substeps)), 1.0 / self.config.physics_hz
+        v, w = clip_command(cmd, self._cmd, self.spec, None if n == self.substeps else n * dt_phys)
         l0, r0 = robot.wheel_rates_for(*self._cmd)
         l1, r1 = robot.wheel_rates_for(v, w)
-        n, dt_phys = self.substeps, 1.0 / self.config.physics_hz
         angles = np.empty((n + 1, 2))
         angles[0] = robot.wheel_angles()
         new_contacts = 0
@@ -283,6 +288,17 @@ class SimEnv:
         odo = self.odometry_model.measure(np.diff(angles, axis=0), n * dt_phys, self.rng)
         fix = self.pose_fixes.poll(t, robot.pose(), self.rng)
         return StepResult(t, odo, fix, new_contacts)
+
+    def brake(self) -> None:
+        """Wheel targets to zero at once, bypassing the acceleration ramp (a watchdog stop)."""
+        robot, _, _ = self._require()
+        self._cmd = (0.0, 0.0)
+        robot.set_wheel_rates(0.0, 0.0)
+
+    def wheel_rates(self) -> tuple[float, float]:
+        """Measured (true) wheel joint rates (left, right), rad/s."""
+        left, right = self._require()[0].wheel_velocities()
+        return float(left), float(right)
 
     def capture(self, yaw_offset: float = 0.0) -> CameraView:
         """One RGB-D + semantic view at yaw_offset radians (CCW) from the current heading."""

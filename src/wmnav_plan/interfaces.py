@@ -173,6 +173,12 @@ class StepResult:
     """New contacts with walls or furniture that began during this step."""
 
 
+class RobotInterrupted(RuntimeError):
+    """A robot's motion was cut short from outside the stack (a link drop, frozen odometry,
+    an emergency stop) and the robot is stopped; the stack ends the current action with the
+    reason "interrupted" and the agent goes on."""
+
+
 @runtime_checkable
 class Robot(Protocol):
     """A wheeled robot with a camera, as the navigation stack sees it."""
@@ -181,7 +187,8 @@ class Robot(Protocol):
     camera: CameraSpec
 
     def step(self, cmd: VelocityCommand) -> StepResult:
-        """Apply (v, omega), clipped to the limits, for one control period."""
+        """Apply (v, omega), clipped to the limits, for one control period. May raise
+        RobotInterrupted (a real-time robot whose motion was cut short)."""
         ...
 
     def capture(self, yaw_offset: float = 0.0) -> CameraView:

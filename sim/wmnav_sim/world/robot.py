@@ -60,13 +60,16 @@ class DriveConfig:
     """Lateral friction coefficient of the wheels."""
 
 
-def clip_command(cmd: VelocityCommand, prev: tuple[float, float], spec: RobotSpec) -> tuple[float, float]:
+def clip_command(cmd: VelocityCommand, prev: tuple[float, float], spec: RobotSpec,
+                 dt: float | None = None) -> tuple[float, float]:
     """Clip (v, omega) to the speed/turn-rate limits and to what the acceleration limits allow
-    over one control period from the previous clipped command `prev`. m/s, rad/s."""
+    over dt seconds (default: one control period) from the previous clipped command `prev`.
+    m/s, rad/s."""
     v, w = float(cmd.v), float(cmd.omega)
     if not (math.isfinite(v) and math.isfinite(w)):
         raise ValueError(f"velocity command must be finite, got v={cmd.v!r}, omega={cmd.omega!r}")
-    dv, dw = spec.accel_max * spec.control_dt, spec.alpha_max * spec.control_dt
+    dt = spec.control_dt if dt is None else dt
+    dv, dw = spec.accel_max * dt, spec.alpha_max * dt
     v = min(max(v, prev[0] - dv), prev[0] + dv)
     w = min(max(w, prev[1] - dw), prev[1] + dw)
     return min(max(v, -spec.v_max), spec.v_max), min(max(w, -spec.omega_max), spec.omega_max)
@@ -152,6 +155,11 @@ class DiffDriveRobot:
         lin, ang = p.getBaseVelocity(self.body, physicsClientId=self.client)
         yaw = self.pose().yaw
         return float(lin[0] * math.cos(yaw) + lin[1] * math.sin(yaw)), float(ang[2])
+
+    def wheel_velocities(self) -> np.ndarray:
+        """Joint rates (left, right) of the driven wheels, rad/s."""
+        st = p.getJointStates(self.body, [self.LEFT, self.RIGHT], physicsClientId=self.client)
+        return np.array([st[0][1], st[1][1]], dtype=float)
 
     def wheel_angles(self) -> np.ndarray:
         """Joint angles (left, right) of the driven wheels, radians (unwrapped)."""

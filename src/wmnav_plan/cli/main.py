@@ -22,6 +22,8 @@ _COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("wmnav_plan.cli.eval_cmd", "evaluate an agent on an episodes file (results.json, resumable)"),
     "report": ("wmnav_plan.cli.report_cmd", "compare eval runs side by side (SR, SPL, soft SPL, DTG, with 95 percent intervals)"),
     "episodes": ("wmnav_sim.episodes.cli", "make an ObjectNav dataset (Habitat json.gz)"),
+    "base": ("wmnav_plan.cli.base_cmd", "run the simulated base of a deployment (real time, behind the link)"),
+    "deploy": ("wmnav_plan.cli.deploy_cmd", "run an episode as the brain of a deployment, on a base over the link"),
     "house": ("wmnav_plan.cli.house_cmd", "generate or import a house; save its JSON and a top-down picture"),
 }
 

@@ -39,6 +39,9 @@ class ExecutionOutcome(StrEnum):
     """Out of time for this action."""
     SOLVER_FAILURE = "solver_failure"
     """The trajectory optimiser or the MPC failed."""
+    INTERRUPTED = "interrupted"
+    """The robot's motion was cut short from outside (RobotInterrupted: a link drop, frozen
+    odometry, an e-stop); the robot is stopped."""
 
 
 STOP_REASONS = tuple(ExecutionOutcome)

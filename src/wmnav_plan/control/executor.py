@@ -240,10 +240,14 @@ class OptimisingExecutor:
                 if cfg.look_into_unknown and not self._path_enters_unknown(ref, d.time - t_start):
                     rep.looks_skipped += 1
                     continue
-                self._look(rep)
-                if self._path_blocked(ref, d.time - t_start):
+                if self._recheck(ref, d.time - t_start, rep):
                     d.stop(rep)
                     return "blocked"
+
+    def _recheck(self, ref, tau: float, rep: ExecutionReport) -> bool:
+        """Look ahead while driving (at reference time tau, s): whether the path is blocked."""
+        self._look(rep)
+        return self._path_blocked(ref, tau)
 
     def _rest_of_path(self, ref, tau: float, reach: float = math.inf) -> np.ndarray:
         """Points (n, 2) of the reference every 0.1 s from tau on, farther than 0.2 m from the

@@ -134,7 +134,7 @@ class RunRecorder:
         house = result.spec.house
         meta = {
             "episode": {"episode_id": result.spec.episode_id, "scene_id": result.spec.scene_id,
-                        "house": house.id, "object_category": result.spec.goal_category,
+                        "house": house.id if house is not None else None, "object_category": result.spec.goal_category,
                         "start": list(result.spec.start)},
             "metrics": result.metrics,
             "success_rule": "Habitat: stop called and distance_to_goal <= 0.1 m to the view points "
@@ -151,6 +151,8 @@ class RunRecorder:
         for i, p in enumerate(planned):
             self.maps[f"planned_{i:03d}"] = p
         np.savez_compressed(self.out / "maps.npz", **self.maps)
+        if house is None:  # a real base: no house to draw on
+            return
         paths = [(p, (120, 120, 255)) for p in planned]
         paths += [(result.est_path[:, :2], (255, 160, 0)), (result.true_path[:, :2], (220, 30, 30))]
         points = [((result.spec.start[0], result.spec.start[1]), (0, 160, 0), "start")]

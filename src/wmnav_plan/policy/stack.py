@@ -16,7 +16,7 @@ from wmnav_plan.control.drive import PURE_TURN_R_M, Driver, ExecutionOutcome, Ex
 from wmnav_plan.control.executor import ExecutorConfig, OptimisingExecutor
 from wmnav_plan.control.naive import NaiveConfig, NaiveExecutor
 from wmnav_plan.estimation.ekf import EKFConfig, PoseEKF
-from wmnav_plan.interfaces import Panorama, Pose2D, Robot, StepResult
+from wmnav_plan.interfaces import Panorama, Pose2D, Robot, RobotInterrupted, StepResult
 from wmnav_plan.perception.occupancy import OccupancyConfig, OccupancyMap
 
 EXECUTORS = ("optimising", "naive")
@@ -42,9 +42,12 @@ class StackConfig:
             raise ValueError(f"executor must be one of {EXECUTORS}, got {self.executor!r}")
 
     def build(self, robot: Robot, first: StepResult, start_guess: Pose2D | None = None,
-              on_tick: Callable[[StepResult], None] | None = None) -> NavStack:
+              on_tick: Callable[[StepResult], None] | None = None, driver_cls: type[Driver] = Driver,
+              optimising_cls: type[OptimisingExecutor] = OptimisingExecutor) -> NavStack:
         """Build around `robot` after its reset; the EKF starts from the reset's pose fix, or
-        from `start_guess` (a known start) when there is none."""
+        from `start_guess` (a known start) when there is none. `driver_cls` and
+        `optimising_cls` replace the lock-step driver and executor (the real-time deployment
+        uses its own, wmnav_plan.deploy.realtime)."""
         ekf = PoseEKF(self.ekf)
         if first.pose_fix is not None:
             ekf.reset(first.pose_fix.pose, first.pose_fix.std_xy, first.pose_fix.std_yaw)
@@ -53,9 +56,9 @@ class StackConfig:
         else:
             raise ValueError("the robot gave no pose fix at reset and no start pose was given")
         occ = OccupancyMap(self.occupancy)
-        driver = Driver(robot, ekf, on_tick=on_tick)
+        driver = driver_cls(robot, ekf, on_tick=on_tick)
         if self.executor == "optimising":
-            executor = OptimisingExecutor(driver, occ, self.execution)
+            executor = optimising_cls(driver, occ, self.execution)
         else:
             executor = NaiveExecutor(driver, self.naive)
         return NavStack(robot, ekf, occ, driver, executor)
@@ -87,15 +90,23 @@ class NavStack:
         return pano
 
     def execute(self, action: PolarAction) -> ExecutionReport:
-        """Execute a polar action; a pure turn (r < PURE_TURN_R_M) rotates in place."""
-        if action.r < PURE_TURN_R_M:
-            rep = ExecutionReport("turn", action, (self.pose.x, self.pose.y))
-            rep.reached = self.driver.rotate_by(rep, action.theta)
-            rep.reason = ExecutionOutcome.REACHED if rep.reached else (
-                ExecutionOutcome.COLLISION if rep.collisions else ExecutionOutcome.TIMEOUT)
-            self.driver.stop(rep)
-        else:
-            rep = self.executor.execute(action)
+        """Execute a polar action; a pure turn (r < PURE_TURN_R_M) rotates in place. A motion
+        cut short from outside (RobotInterrupted) ends with the reason "interrupted"."""
+        turn = action.r < PURE_TURN_R_M
+        kind = "turn" if turn else self.executor.name
+        start = (self.pose.x, self.pose.y)
+        try:
+            if turn:
+                rep = ExecutionReport("turn", action, start)
+                rep.reached = self.driver.rotate_by(rep, action.theta)
+                rep.reason = ExecutionOutcome.REACHED if rep.reached else (
+                    ExecutionOutcome.COLLISION if rep.collisions else ExecutionOutcome.TIMEOUT)
+                self.driver.stop(rep)
+            else:
+                rep = self.executor.execute(action)
+        except RobotInterrupted as e:
+            rep = ExecutionReport(kind, action, start if turn else action.goal_from(self.pose),
+                                  reason=ExecutionOutcome.INTERRUPTED, detail=str(e))
         self.reports.append(rep)
         return rep
 

@@ -1,0 +1,155 @@
+"""`wmnav-plan deploy`: the brain process of a deployment (docs/deploy.md).
+
+The same agent, NavStack and outputs as `wmnav-plan run`, on the base at --base through the
+link: the fast loop (EKF, command keep-alive) runs in its own thread at 20 Hz, the MPC at
+10 Hz, while the agent observes, asks the VLM and plans. Ground-truth metrics come from the
+base when it offers them (the simulated one does). Exit 2 with one line when no base answers,
+the base speaks another schema version, or the arguments are bad.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from wmnav_plan.deploy.link import DEFAULT_BASE, LinkError, parse_endpoint
+from wmnav_plan.experiment.run_config import ConfigError, RunConfig
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--base", default=DEFAULT_BASE, help=f"the base's address, tcp://HOST:PORT (default {DEFAULT_BASE})")
+    p.add_argument("--config", type=Path, help="a config.toml of an earlier run (its agent settings)")
+    p.add_argument("--goal", help="goal category (default: the one the base offers)")
+    p.add_argument("--agent", help="wmnav (default), vlmnav, frontier, random")
+    p.add_argument("--preset", help="WMNav preset a-f (paper Table 2; default f)")
+    p.add_argument("--vlm", help="VLM backend: offline (default), openai, gemini")
+    p.add_argument("--vlm-config", type=Path, dest="vlm_config", help="TOML file of the VLM backend's settings")
+    p.add_argument("--executor", help="optimising (default) or naive")
+    p.add_argument("--steps", type=int, dest="max_steps", help="decision steps (default 40)")
+    p.add_argument("--episode-seed", type=int, dest="episode_seed", help="seed of the agent's choices (default 0)")
+    p.add_argument("--connect-timeout", type=float, default=10.0, dest="connect_timeout",
+                   help="seconds to wait for the base at start (default 10)")
+    p.add_argument("--out", type=Path, default=Path("runs/deploy"), help="output directory (default runs/deploy)")
+
+
+def resolve(args: argparse.Namespace) -> RunConfig:
+    cfg = RunConfig.load(args.config) if args.config else RunConfig()
+    for flag, field_ in (("goal", "goal"), ("agent", "agent"), ("preset", "preset"), ("vlm", "vlm"),
+                         ("executor", "executor"), ("max_steps", "max_steps"), ("episode_seed", "seed")):
+        v = getattr(args, flag)
+        if v is not None:
+            setattr(cfg, field_, v)
+    if args.vlm_config is not None:
+        cfg.vlm_config = str(Path(args.vlm_config).resolve())
+    cfg.validate()
+    return cfg
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from wmnav_plan.deploy.brain import BaseRefused, BrainConfig, LinkRobot
+
+    def fail(msg: str) -> int:
+        print(f"wmnav-plan deploy: {msg}", file=sys.stderr)
+        return 2
+
+    try:
+        endpoints = parse_endpoint(args.base)
+        cfg = resolve(args)
+    except (ConfigError, LinkError) as e:
+        return fail(str(e))
+    if not args.connect_timeout > 0:
+        return fail(f"--connect-timeout must be positive, got {args.connect_timeout}")
+    out: Path = args.out
+    if (out / "meta.json").exists():
+        return fail(f"{out} already holds a run (meta.json); choose another --out")
+    from wmnav_plan.vlm.backends.errors import BackendConfigError
+    from wmnav_plan.vlm.backends.factory import build_vlm, usage_meter
+
+    vlm_config = Path(cfg.vlm_config) if cfg.vlm_config else None
+    try:
+        vlm = build_vlm(cfg.vlm, vlm_config) if cfg.agent in ("wmnav", "vlmnav") else None
+    except BackendConfigError as e:
+        return fail(str(e))
+    robot = LinkRobot(endpoints, replace(BrainConfig(), connect_timeout_s=args.connect_timeout))
+    try:
+        try:
+            first = robot.connect()
+        except BaseRefused as e:
+            return fail(str(e))
+        return _episode(args, cfg, robot, first, vlm, usage_meter)
+    finally:
+        robot.close()
+        if hasattr(vlm, "close"):
+            vlm.close()
+
+
+def _episode(args, cfg: RunConfig, robot, first, vlm, usage_meter) -> int:
+    from wmnav_plan.experiment.deploy_episode import episode_spec, run_deploy_episode
+    from wmnav_plan.experiment.run_outputs import RunRecorder
+    from wmnav_plan.experiment.sim_setup import stack_config
+    from wmnav_plan.policy.presets import build_agent
+
+    out: Path = args.out
+    spec = episode_spec(robot, cfg.goal)
+    if not spec.goal_category:
+        print("wmnav-plan deploy: the base offers no goal; give --goal", file=sys.stderr)
+        return 2
+    ep = robot.episode or {}
+    cfg.goal = spec.goal_category
+    if robot.camera is not None:
+        cfg.width, cfg.height = robot.camera.width, robot.camera.height
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        cfg.save(out / "config.toml")
+        (out / "deploy.json").write_text(json.dumps({
+            "base": args.base, "base_session": robot.base_session, "brain_session": robot.session,
+            "panorama": robot.panorama_mode, "house_id": ep.get("house_id"), "scene_id": ep.get("scene_id"),
+            "start": ep.get("start")}, indent=1))
+    except OSError as e:
+        print(f"wmnav-plan deploy: cannot write to {out}: {e.strerror}", file=sys.stderr)
+        return 2
+    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=cfg.seed)
+    meter = usage_meter(vlm) if vlm is not None else None
+    print(f"brain -> {args.base}: find a {spec.goal_category} with {cfg.agent}"
+          f"{' preset ' + cfg.preset if cfg.agent == 'wmnav' else ''} ({cfg.vlm} VLM, {cfg.executor} executor, "
+          f"{robot.panorama_mode} panorama) -> {out}", flush=True)
+    rec = RunRecorder(out, agent)
+
+    def on_step(r) -> None:
+        rec.on_step(r)
+        if meter is not None:
+            meter.end_step(r.step)
+
+    result = run_deploy_episode(robot, first, spec, agent, stack_config(cfg), max_steps=cfg.max_steps,
+                                on_step=on_step, on_stack=rec.attach)
+    try:
+        result.metrics["deploy"]["base"] = robot.base_stats(timeout=2.0)
+    except (TimeoutError, RuntimeError) as e:
+        result.metrics["deploy"]["base"] = {"error": str(e)}
+    if meter is not None:
+        from wmnav_plan.cli.run_cmd import _write_usage
+
+        _write_usage(out, vlm, meter, result.metrics)
+    rec.finish(cfg, result)
+    m = result.metrics
+    if m.get("success") is None:
+        print(f"done: {m['steps']} steps, {m['collisions']} contacts (the base gives no ground truth)")
+    else:
+        print(f"{'success' if m['success'] else 'failure' + (' (' + m['failure_cause'] + ')')}: "
+              f"{m['steps']} steps, SPL {m['spl']:.2f}, distance to goal {m['distance_to_goal']:.2f} m, "
+              f"path {m['path_length']:.1f} m, {m['collisions']} collisions, {m['vlm_calls']} VLM calls", flush=True)
+    if m.get("error"):
+        print(f"episode ended early: {m['error']}", flush=True)
+    b = m["deploy"]["brain"]
+    print(f"fast loop: {b['ticks']} ticks, period median {b.get('period_ms', {}).get('median', 0):.1f} ms, "
+          f"p99 {b.get('period_ms', {}).get('p99', 0):.1f} ms; link faults {b['faults'] or 'none'}", flush=True)
+    print(f"wrote {out}/: config.toml deploy.json meta.json steps.jsonl maps.npz "
+          f"{'topdown.png ' if spec.house is not None else ''}panorama_*.jpg episode.mp4")
+    return 0
