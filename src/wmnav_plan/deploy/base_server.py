@@ -360,7 +360,9 @@ class BaseServer:
 
     def _malformed(self, now: float, why: str, peer: bytes | None = None) -> None:
         self.watchdog.malformed(now)
-        log.warning("base: malformed message rejected, wheels stopped: %s", why[:200])
+        n = self.watchdog.rejected["malformed"]
+        if n <= 5 or n % 1000 == 0:  # a flood must not flood the log too
+            log.warning("base: malformed message rejected (%d so far), wheels stopped: %s", n, why[:200])
         if peer is not None:
             self._reply(peer, "error", {"req": -1, "code": "malformed", "message": why[:200]})
 

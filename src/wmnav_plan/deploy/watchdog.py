@@ -164,7 +164,8 @@ class Watchdog:
         return {"events": dict(self.events), "rejected": dict(self.rejected), "applied": self.applied,
                 "applied_after_estop": self.applied_after_estop, "estopped": self.estopped,
                 "brain": self.brain_state,
-                "stops": [{"event": e.event, "t": e.t, "moving": e.moving, "latency_s": e.latency_s,
+                "stops": [{"event": e.event, "t": e.t, "t_zero": e.t_zero, "moving": e.moving,
+                           "latency_s": e.latency_s, "last_command": e.last_command,
                            "since_last_command_s": None if e.last_command is None else e.t - e.last_command}
                           for e in self.log[-50:]],
                 "max_stop_latency_s": max(lat) if lat else None}

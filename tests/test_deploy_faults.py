@@ -1,0 +1,241 @@
+"""Faults of the deployment link on loopback, against a real `wmnav-plan base` process:
+kill -9 of a moving brain, a dropped and restored link, frozen odometry, a flood of commands
+and garbage, e-stop, a brain before its base, a base of another schema version.
+
+Times are taken on the base's side (its watchdog stamps when the wheels were measured at
+zero); bounds here are generous (the 200 ms figure is bench/deploy.py's)."""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import zmq
+
+from deploy_util import ROOT, BaseProcess, Client, Proxy, RawBrain, cli, free_ports, kill9, state_once
+from wmnav_plan.cli.main import main
+from wmnav_plan.deploy import schema
+from wmnav_plan.deploy.brain import BrainConfig, LinkDown, LinkRobot
+from wmnav_plan.deploy.link import parse_endpoint
+from wmnav_plan.estimation.ekf import PoseEKF
+from wmnav_plan.interfaces import RobotInterrupted, VelocityCommand
+
+
+slow = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def base():
+    port = free_ports()
+    with BaseProcess(port) as b:
+        yield b
+
+
+def _brain(port: int, **cfg) -> LinkRobot:
+    robot = LinkRobot(parse_endpoint(f"tcp://127.0.0.1:{port}"), BrainConfig(**cfg))
+    first = robot.connect()
+    ekf = PoseEKF()
+    ekf.reset(first.pose_fix.pose, 0.05, 0.05)
+    robot.attach(ekf)
+    robot.start()
+    return robot
+
+
+def _turn(robot: LinkRobot, seconds: float, omega: float = 1.0) -> None:
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        robot.step(VelocityCommand(0.0, omega))
+
+
+BRAIN_SCRIPT = """
+import sys, time
+from wmnav_plan.deploy.brain import LinkRobot
+from wmnav_plan.deploy.link import parse_endpoint
+from wmnav_plan.estimation.ekf import PoseEKF
+from wmnav_plan.interfaces import VelocityCommand
+r = LinkRobot(parse_endpoint(sys.argv[1]))
+first = r.connect()
+ekf = PoseEKF(); ekf.reset(first.pose_fix.pose, 0.05, 0.05); r.attach(ekf); r.start()
+print("moving", flush=True)
+while True:
+    r.step(VelocityCommand(0.0, 1.2))
+"""
+
+
+@slow
+def test_kill9_brain_mid_move_stops_the_wheels(base):
+    proc = subprocess.Popen([sys.executable, "-c", BRAIN_SCRIPT, base.url], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert proc.stdout.readline().strip() == "moving"
+        t_end = time.monotonic() + 10
+        while abs(state_once(base.port)["omega"]) < 0.8 and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert abs(state_once(base.port)["omega"]) >= 0.8, "the brain never got the base turning"
+        t_kill = kill9(proc)
+        time.sleep(1.0)
+        c = Client(base.port)
+        stats = c.stats()
+        c.close()
+    finally:
+        proc.kill()
+        proc.wait()
+    stops = [s for s in stats["watchdog"]["stops"] if s["t"] >= t_kill - 0.05 and s["moving"]]
+    assert stops and stops[0]["event"] == "command_timeout"
+    assert stops[0]["t_zero"] is not None
+    latency = stops[0]["t_zero"] - t_kill
+    assert 0 < latency < 0.5, f"wheels at zero {latency * 1e3:.0f} ms after the kill"
+    assert abs(state_once(base.port)["omega"]) < 0.02
+
+
+@slow
+def test_link_drop_then_restore_interrupts_and_resumes(base, caplog):
+    lport = free_ports()
+    proxy = Proxy(lport, base.port)
+    robot = _brain(lport, link_timeout_s=8.0)
+    c = Client(base.port)
+    try:
+        _turn(robot, 1.0)
+        before = c.stats()["watchdog"]["events"]
+        threading.Timer(0.2, proxy.cut, args=(2.0,)).start()
+        with caplog.at_level(logging.WARNING, logger="wmnav_plan.deploy.brain"):
+            with pytest.raises(RobotInterrupted, match="link down"):
+                _turn(robot, 8.0)
+        assert robot.faults.get("link_down") == 1
+        assert "holding the base: link down" in caplog.text
+        after = c.stats()["watchdog"]["events"]
+        assert after["command_timeout"] > before["command_timeout"]
+        assert after["heartbeat_lost"] > before["heartbeat_lost"]
+        _turn(robot, 1.0, omega=-1.0)  # re-synchronised: it drives again
+        assert state_once(base.port)["omega"] < -0.5
+    finally:
+        robot.close()
+        proxy.close()
+        c.close()
+
+
+@slow
+def test_frozen_odometry_holds_the_base_and_says_why(base, caplog):
+    robot = _brain(base.port, link_timeout_s=8.0)
+    c = Client(base.port)
+    try:
+        _turn(robot, 1.0)
+        assert c.request("sim_fault", fault="freeze_odometry", seconds=1.5).type == "ack"
+        with caplog.at_level(logging.WARNING, logger="wmnav_plan.deploy.brain"):
+            with pytest.raises(RobotInterrupted, match="odometry frozen"):
+                _turn(robot, 8.0)
+        assert "holding the base: odometry frozen" in caplog.text
+        assert robot.faults.get("odometry_frozen") == 1
+        assert abs(state_once(base.port)["omega"]) < 0.05  # held while frozen
+        assert c.request("sim_fault", fault="melt_wheels", seconds=1.0).type == "error"
+    finally:
+        robot.close()
+        c.close()
+
+
+@slow
+def test_flood_of_commands_and_garbage_is_rejected_at_loop_rate(base):
+    c = Client(base.port)
+    ctx = zmq.Context.instance()
+    push = ctx.socket(zmq.PUSH)
+    push.setsockopt(zmq.LINGER, 0)
+    push.connect(f"tcp://127.0.0.1:{base.port + 1}")
+    dealer = ctx.socket(zmq.DEALER)
+    dealer.setsockopt(zmq.LINGER, 0)
+    dealer.connect(base.url)
+    try:
+        s0, st0 = c.stats(), state_once(base.port)
+        rng = np.random.default_rng(1)
+        t0 = time.monotonic()
+        for i in range(3000):
+            junk = rng.bytes(int(rng.integers(1, 300)))
+            dealer.send_multipart([junk])
+            push.send_multipart([junk] if i % 3 else schema.encode(
+                "cmd", {"session": "intruder", "seq": i, "base_t": st0["t"], "v": 0.5, "omega": 1.5}))
+            if i % 500 == 0:
+                dealer.send_multipart(schema.encode("hb", {"session": "x", "seq": i})[:1] + [b"stray"])
+        time.sleep(1.0)
+        elapsed = time.monotonic() - t0
+        s1, st1 = c.stats(), state_once(base.port)
+    finally:
+        push.close(0)
+        dealer.close(0)
+        c.close()
+    rej0, rej1 = s0["watchdog"]["rejected"], s1["watchdog"]["rejected"]
+    assert rej1["malformed"] - rej0["malformed"] > 100
+    assert rej1["foreign"] + rej1["no_brain"] > rej0["foreign"] + rej0["no_brain"]
+    assert np.hypot(st1["truth"][0] - st0["truth"][0], st1["truth"][1] - st0["truth"][1]) < 0.01
+    assert abs(st1["v"]) < 0.01 and abs(st1["omega"]) < 0.01
+    # the loop went on: at least half its nominal number of periods (48 Hz) meanwhile
+    assert s1["ticks"] - s0["ticks"] > 0.5 * 48 * elapsed
+
+
+@slow
+def test_estop_refuses_motion_until_reset(base):
+    b = RawBrain(base.port, "estop-test")
+    c = Client(base.port)
+    try:
+        b.hello()
+        assert abs(b.drive(0.0, 1.0, 1.0)["omega"]) > 0.5
+        ack = c.request("estop", reason="test")
+        assert ack.type == "ack" and ack["estopped"] is True
+        before = c.stats()["watchdog"]
+        st = b.drive(0.0, 1.0, 1.0)
+        after = c.stats()["watchdog"]
+        assert st["estopped"] and abs(st["omega"]) < 0.02
+        assert after["rejected"]["estopped"] > before["rejected"]["estopped"]
+        assert after["applied_after_estop"] == 0 and after["applied"] == before["applied"]
+        assert c.request("reset").type == "ack"
+        assert abs(b.drive(0.0, 1.0, 1.0)["omega"]) > 0.5
+        b.drive(0.0, 0.0, 0.5)
+    finally:
+        b.close()
+        c.close()
+
+
+def test_brain_before_base_exits_2_with_one_line(capsys, tmp_path):
+    port = free_ports()
+    rc = main(["deploy", "--base", f"tcp://127.0.0.1:{port}", "--connect-timeout", "1", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert err.startswith("wmnav-plan deploy: no base answered at") and "Traceback" not in err
+
+
+def test_base_of_another_schema_version_exits_2(capsys, tmp_path):
+    port = free_ports()
+    ctx = zmq.Context.instance()
+    router = ctx.socket(zmq.ROUTER)
+    router.setsockopt(zmq.LINGER, 0)
+    router.bind(f"tcp://127.0.0.1:{port}")
+    stop = threading.Event()
+
+    def fake_base() -> None:
+        while not stop.is_set():
+            if router.poll(50):
+                peer, *_ = router.recv_multipart()
+                router.send_multipart([peer, *schema.encode("ack", {"req": 1, "what": "x", "estopped": False},
+                                                            version=2)])
+
+    th = threading.Thread(target=fake_base, daemon=True)
+    th.start()
+    try:
+        rc = main(["deploy", "--base", f"tcp://127.0.0.1:{port}", "--connect-timeout", "3",
+                   "--out", str(tmp_path / "o")])
+    finally:
+        stop.set()
+        th.join()
+        router.close(0)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "speaks schema version 2, this brain speaks 1" in err
+
+
+def test_bad_addresses_exit_2(capsys):
+    assert main(["deploy", "--base", "udp://nowhere"]) == 2
+    assert main(["base", "--bind", "tcp://127.0.0.1:99999"]) == 2
+    err = capsys.readouterr().err
+    assert "tcp://HOST:PORT" in err and "port must be" in err
