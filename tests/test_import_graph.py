@@ -33,6 +33,7 @@ LEVELS = {
     "control": 3,       # MPC and the executor (runs planning, tracks with the MPC, drives the robot)
     "policy": 4,        # the agents: world model + VLM -> an action for the execution layer
     "eval": 5,          # aggregation of finished episodes
+    "deploy": 5,        # the deployment link: schema, base loop and watchdog, the brain's LinkRobot
     "experiment": 6,    # the simulator wiring: configs, one episode, the eval runner
     "cli": 7,           # the wmnav-plan command
 }

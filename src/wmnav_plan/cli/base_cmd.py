@@ -67,10 +67,10 @@ def _start(text: str | None, default) -> tuple[float, float, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from wmnav_sim.base import SimBase
     from wmnav_sim.house.io import HouseError
 
     from wmnav_plan.deploy.base_server import BaseConfig, BaseServer
+    from wmnav_plan.experiment.sim_base import SimBase
     from wmnav_plan.experiment.sim_setup import SetupError, make_env, make_episode
 
     try:

@@ -26,7 +26,9 @@ from typing import Protocol
 import numpy as np
 import zmq
 
-from wmnav_plan.interfaces import PANORAMA_HEADINGS_DEG, CameraSpec, CameraView, Panorama, Pose2D, PoseFix, RobotSpec, wrap_angle
+from wmnav_plan.interfaces import CameraSpec, CameraView, Panorama, Pose2D, PoseFix, RobotSpec, wrap_angle
+
+from wmnav_plan.vocabulary import PANORAMA_HEADINGS_DEG
 
 from . import schema
 from .link import Endpoints, LinkError, configure, recv_routed

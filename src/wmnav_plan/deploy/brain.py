@@ -34,8 +34,10 @@ import numpy as np
 import zmq
 
 from wmnav_plan.interfaces import (
-    PANORAMA_HEADINGS_DEG, CameraView, Odometry, Panorama, RobotInterrupted, StepResult, VelocityCommand, wrap_angle,
+    CameraView, Odometry, Panorama, RobotInterrupted, StepResult, VelocityCommand, wrap_angle,
 )
+
+from wmnav_plan.vocabulary import PANORAMA_HEADINGS_DEG
 
 from . import schema
 from .link import Endpoints, configure

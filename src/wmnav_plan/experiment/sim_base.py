@@ -1,5 +1,6 @@
-"""The simulated base for the deployment link: a SimEnv driven in short real-time periods,
-implementing wmnav_plan.deploy.base_server.BaseHardware (the loop paces it to the wall clock).
+"""The simulated base for the deployment link: a wmnav_sim SimEnv driven in short real-time
+periods, implementing wmnav_plan.deploy.base_server.BaseHardware (the loop paces it to the
+wall clock). The env is passed in; wmnav_sim is imported only when a base is built.
 
 Its odometry is the SimEnv's noisy wheel odometry, integrated into a cumulative pose in the
 odometry frame (origin = where the base started). It offers the episode it was started with
@@ -14,9 +15,6 @@ from typing import Any
 from wmnav_plan.deploy.base_server import OdometryState
 from wmnav_plan.interfaces import CameraView, Pose2D, PoseFix, VelocityCommand, wrap_angle
 
-from .env import SimEnv
-from .house.io import house_to_dict
-
 FAULTS = ("freeze_odometry",)
 
 WHEEL_STOPPED_RAD_S = 0.05
@@ -24,10 +22,13 @@ WHEEL_STOPPED_RAD_S = 0.05
 
 
 class SimBase:
-    def __init__(self, env: SimEnv, house, start: tuple[float, float, float], goal_category: str = "",
+    def __init__(self, env, house, start: tuple[float, float, float], goal_category: str = "",
                  seed: int = 0, episode_id: str = "0", scene_id: str = "",
                  geodesic_distance: float | None = None) -> None:
+        from wmnav_sim.house.io import house_to_dict
+
         self.env = env
+        """An open wmnav_sim.env.SimEnv."""
         self.spec = env.spec
         self.camera = env.camera
         first = env.reset(house, start, seed=seed)
