@@ -97,6 +97,7 @@ class Client:
         self.ctx = zmq.Context.instance()
         self.sock = self.ctx.socket(zmq.DEALER)
         self.sock.setsockopt(zmq.LINGER, 0)
+        self.sock.setsockopt(zmq.SNDTIMEO, 1000)  # no peer (a refused handshake): raise, do not hang
         if security is not None:
             security.client(self.sock)
         self.sock.connect(f"tcp://127.0.0.1:{port}")
@@ -104,7 +105,10 @@ class Client:
 
     def request(self, type_: str, timeout: float = 10.0, **fields) -> schema.Message:
         self.req += 1
-        self.sock.send_multipart(schema.encode(type_, {"req": self.req, **fields}))
+        try:
+            self.sock.send_multipart(schema.encode(type_, {"req": self.req, **fields}))
+        except zmq.Again:
+            raise TimeoutError(f"could not send {type_}: no connected peer") from None
         t_end = time.monotonic() + timeout
         while time.monotonic() < t_end:
             if self.sock.poll(100):
@@ -223,6 +227,7 @@ class RawBrain:
         ctx = zmq.Context.instance()
         self.push = ctx.socket(zmq.PUSH)
         self.push.setsockopt(zmq.LINGER, 0)
+        self.push.setsockopt(zmq.SNDTIMEO, 1000)
         self.sub = ctx.socket(zmq.SUB)
         self.sub.setsockopt(zmq.LINGER, 0)
         self.sub.setsockopt(zmq.CONFLATE, 1)

@@ -36,6 +36,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start", help="start pose x,y,yaw (metres, radians; default the house's start)")
     p.add_argument("--panorama", choices=("spin", "rig"), default="spin",
                    help="spin in place with one camera (default) or render the six-camera rig (simulation)")
+    p.add_argument("--keys", type=Path, help="the base's key folder (DIR/base of `wmnav-plan keys --out DIR`): "
+                   "CurveZMQ, only allowed brains connect")
+    p.add_argument("--allow", type=Path, help="allow-list directory of brain public keys (default KEYS/allowed)")
+    p.add_argument("--insecure", action="store_true",
+                   help="bind a non-loopback address without keys (anyone on the network can drive the base)")
     p.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
     p.add_argument("--stats", type=Path, help="write the loop and watchdog figures (JSON) here on exit")
 
@@ -81,6 +86,11 @@ def run(args: argparse.Namespace) -> int:
     except (ConfigError, HouseError, SetupError, LinkError) as e:
         print(f"wmnav-plan base: {e}", file=sys.stderr)
         return 2
+    try:
+        security = _security(args, endpoints)
+    except LinkError as e:
+        print(f"wmnav-plan base: {e}", file=sys.stderr)
+        return 2
     env = make_env(cfg)
     try:
         try:
@@ -90,13 +100,14 @@ def run(args: argparse.Namespace) -> int:
             print(f"wmnav-plan base: {e}", file=sys.stderr)
             return 2
         try:
-            server = BaseServer(hw, endpoints, BaseConfig(panorama=args.panorama))
+            server = BaseServer(hw, endpoints, BaseConfig(panorama=args.panorama), security=security)
         except LinkError as e:
             print(f"wmnav-plan base: {e}", file=sys.stderr)
             return 2
         signal.signal(signal.SIGTERM, lambda *_: server.stop())
         signal.signal(signal.SIGINT, lambda *_: server.stop())
-        print(f"base listening on {endpoints.requests} (ports {endpoints.port}-{endpoints.port + 2}): house "
+        print(f"base listening on {endpoints.requests} (ports {endpoints.port}-{endpoints.port + 2}, "
+              f"{'CurveZMQ, ' + str(len(security.allowed)) + ' allowed key(s)' if security else 'NO AUTHENTICATION'}): house "
               f"{spec.house.id}, goal {spec.goal_category}, {cfg.sim} simulator, {cfg.width}x{cfg.height} camera, "
               f"{args.panorama} panorama", flush=True)
         server.run(args.duration)
@@ -109,3 +120,21 @@ def run(args: argparse.Namespace) -> int:
     finally:
         env.close()
     return 0
+
+
+def _security(args: argparse.Namespace, endpoints):
+    """CurveZMQ from --keys; no keys only on loopback, or with --insecure (logged loudly)."""
+    from wmnav_plan.deploy.security import CurveServer
+
+    if args.keys is not None:
+        return CurveServer(args.keys, args.allow)
+    if args.allow is not None:
+        raise LinkError("--allow needs --keys")
+    if not endpoints.loopback:
+        if not args.insecure:
+            raise LinkError(f"refusing to bind {endpoints.host} without keys: anyone who reaches the port could drive "
+                            "the base and read its camera; give --keys (see `wmnav-plan keys`) or --insecure")
+        log.warning("INSECURE: the base listens on %s WITHOUT authentication or encryption; anyone who can reach "
+                    "ports %d-%d can drive the wheels and read the camera", endpoints.host, endpoints.port,
+                    endpoints.port + 2)
+    return None

@@ -32,6 +32,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--executor", help="optimising (default) or naive")
     p.add_argument("--steps", type=int, dest="max_steps", help="decision steps (default 40)")
     p.add_argument("--episode-seed", type=int, dest="episode_seed", help="seed of the agent's choices (default 0)")
+    p.add_argument("--mpc-backend", choices=("c", "python"), default="c", dest="mpc_backend",
+                   help="the MPC solver: generated C (default; the interpreted one without a compiler) or python")
+    p.add_argument("--keys", type=Path, help="the brain's key folder (DIR/brain of `wmnav-plan keys --out DIR`), "
+                   "with the base's public key pinned")
+    p.add_argument("--insecure", action="store_true", help="talk to a non-loopback base without keys")
     p.add_argument("--connect-timeout", type=float, default=10.0, dest="connect_timeout",
                    help="seconds to wait for the base at start (default 10)")
     p.add_argument("--out", type=Path, default=Path("runs/deploy"), help="output directory (default runs/deploy)")
@@ -77,7 +82,18 @@ def run(args: argparse.Namespace) -> int:
         vlm = build_vlm(cfg.vlm, vlm_config) if cfg.agent in ("wmnav", "vlmnav") else None
     except BackendConfigError as e:
         return fail(str(e))
-    robot = LinkRobot(endpoints, replace(BrainConfig(), connect_timeout_s=args.connect_timeout))
+    from wmnav_plan.deploy.security import CurveClient
+
+    try:
+        security = CurveClient(args.keys) if args.keys is not None else None
+    except LinkError as e:
+        return fail(str(e))
+    if security is None and not endpoints.loopback:
+        if not args.insecure:
+            return fail(f"refusing to talk to {endpoints.host} without keys: the link would carry commands and "
+                        "camera images in the clear; give --keys (see `wmnav-plan keys`) or --insecure")
+        log.warning("INSECURE: talking to %s WITHOUT authentication or encryption", endpoints.host)
+    robot = LinkRobot(endpoints, replace(BrainConfig(), connect_timeout_s=args.connect_timeout), security=security)
     try:
         try:
             first = robot.connect()
@@ -127,7 +143,11 @@ def _episode(args, cfg: RunConfig, robot, first, vlm, usage_meter) -> int:
         if meter is not None:
             meter.end_step(r.step)
 
-    result = run_deploy_episode(robot, first, spec, agent, stack_config(cfg), max_steps=cfg.max_steps,
+    from dataclasses import replace
+
+    sc = stack_config(cfg)
+    sc.execution.mpc = replace(sc.execution.mpc, backend=args.mpc_backend)
+    result = run_deploy_episode(robot, first, spec, agent, sc, max_steps=cfg.max_steps,
                                 on_step=on_step, on_stack=rec.attach)
     try:
         result.metrics["deploy"]["base"] = robot.base_stats(timeout=2.0)

@@ -24,6 +24,7 @@ _COMMANDS: dict[str, tuple[str, str]] = {
     "episodes": ("wmnav_sim.episodes.cli", "make an ObjectNav dataset (Habitat json.gz)"),
     "base": ("wmnav_plan.cli.base_cmd", "run the simulated base of a deployment (real time, behind the link)"),
     "deploy": ("wmnav_plan.cli.deploy_cmd", "run an episode as the brain of a deployment, on a base over the link"),
+    "keys": ("wmnav_plan.cli.keys_cmd", "make CurveZMQ key pairs for the base and the brain of a deployment"),
     "house": ("wmnav_plan.cli.house_cmd", "generate or import a house; save its JSON and a top-down picture"),
 }
 

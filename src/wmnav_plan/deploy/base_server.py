@@ -155,6 +155,8 @@ class BaseServer:
         self.ctx = context or zmq.Context.instance()
         self.security = security
         self._socks: list[zmq.Socket] = []
+        if security is not None:
+            security.start(self.ctx)
         try:
             self.router = self._bind(zmq.ROUTER, endpoints.requests)
             self.pull = self._bind(zmq.PULL, endpoints.commands, conflate=True)
@@ -215,6 +217,8 @@ class BaseServer:
             self._next = now
         self.starts.append(now)
         n_events = len(wd.log)
+        if self.security is not None:
+            self.security.poll()
         self._read_requests(now)
         self._read_commands(now)
         v, w = wd.update(now)
@@ -270,6 +274,8 @@ class BaseServer:
         for s in self._socks:
             s.close(0)
         self._socks = []
+        if self.security is not None:
+            self.security.stop()
 
     # -- inputs -----------------------------------------------------------------------------
     def _read_requests(self, now: float) -> None:
@@ -484,4 +490,5 @@ class BaseServer:
                 "period_ms": pct(st), "busy_ms": pct(np.array(self.busy_ms)), "command_gap_ms": pct(arr),
                 "startup_to_first_command_s": None if self.first_command is None
                 else self.first_command - self.t_started,
-                "watchdog": self.watchdog.summary(), "time": self.hw.time}
+                "watchdog": self.watchdog.summary(), "time": self.hw.time,
+                "auth": self.security.stats() if self.security is not None else {"curve": False}}

@@ -152,6 +152,8 @@ class LinkRobot:
         """Hello -> hello_ack, then the first state. The first reading (a pose fix when the
         base has one). Raises BaseRefused with one line for the user."""
         where = self.endpoints.requests
+        monitor = self.req.get_monitor_socket(zmq.EVENT_CONNECTED | zmq.EVENT_HANDSHAKE_SUCCEEDED) \
+            if self.security is not None else None
         try:
             ack = self._request("hello", {"session": self.session}, timeout=self.config.connect_timeout_s,
                                 expect="hello_ack")
@@ -159,10 +161,18 @@ class LinkRobot:
             raise BaseRefused(f"the base at {where} speaks schema version {e.theirs}, this brain speaks "
                               f"{schema.SCHEMA_VERSION}; run the same wmnav-plan version on both") from None
         except TimeoutError:
+            if monitor is not None and _connected_without_handshake(monitor):
+                raise BaseRefused(f"the base at {where} refused the secure handshake: the pinned base key "
+                                  f"({self.security.keys / 'base.key'}) is not that base's, or this brain's key "
+                                  "is not on its allow-list") from None
             raise BaseRefused(f"no base answered at {where} within {self.config.connect_timeout_s:.0f} s "
                               "(is `wmnav-plan base` running there, with matching keys?)") from None
         except SchemaError as e:
             raise BaseRefused(f"the base at {where} answered with a malformed message ({e})") from None
+        finally:
+            if monitor is not None:
+                self.req.disable_monitor()
+                monitor.close(0)
         self.spec = schema.robot_spec_from(ack["robot"])
         self.camera = schema.camera_spec_from(ack["camera"])
         self.episode = ack["episode"]
@@ -476,6 +486,18 @@ class LinkRobot:
                 self.hb.recv_multipart(zmq.NOBLOCK)
             except zmq.Again:
                 break
+
+
+def _connected_without_handshake(monitor: zmq.Socket) -> bool:
+    """Whether the monitored socket connected but never completed a handshake."""
+    from zmq.utils.monitor import recv_monitor_message
+
+    connected = handshake = False
+    while monitor.poll(0):
+        ev = recv_monitor_message(monitor, zmq.NOBLOCK)["event"]
+        connected |= ev == zmq.EVENT_CONNECTED
+        handshake |= ev == zmq.EVENT_HANDSHAKE_SUCCEEDED
+    return connected and not handshake
 
 
 def _relative(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
