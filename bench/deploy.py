@@ -114,10 +114,10 @@ def episodes(n: int, steps: int, size: str, work: Path) -> dict:
 
 
 # -- MPC solve: generated C vs interpreted, same problem -------------------------------------
-def mpc(ticks: int = 300) -> dict:
+def mpc(ticks: int = 250) -> dict:
     from wmnav_plan.control.mpc import MPCConfig, MPCController, TimedReference
 
-    t = np.arange(0, 12.0, 0.05)
+    t = np.arange(0, 30.0, 0.05)
     xy = np.column_stack([0.35 * t, 0.8 * np.sin(0.35 * t)])
     d = np.gradient(xy, t, axis=0)
     yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
@@ -133,7 +133,8 @@ def mpc(ticks: int = 300) -> dict:
         ms = []
         for k in range(ticks):
             cmd = ctl.step(tuple(x), vm, wm, 0.1 * k)
-            ms.append(ctl.last_solve_ms)
+            if ctl.last_status in ("ok", "fallback") and k > 0:  # the first solve builds/loads
+                ms.append(ctl.last_solve_ms)
             vm, wm = cmd.v, cmd.omega
             x = x + 0.1 * np.array([vm * math.cos(x[2]), vm * math.sin(x[2]), wm])
         out[backend] = {"solve_ms": pct(ms), "backend_fallbacks": getattr(ctl, "backend_fallbacks", None)}
@@ -146,13 +147,16 @@ import sys
 from wmnav_plan.deploy.brain import LinkRobot
 from wmnav_plan.deploy.link import parse_endpoint
 from wmnav_plan.estimation.ekf import PoseEKF
-from wmnav_plan.interfaces import VelocityCommand
+from wmnav_plan.interfaces import RobotInterrupted, VelocityCommand
 r = LinkRobot(parse_endpoint(sys.argv[1]))
 first = r.connect()
 ekf = PoseEKF(); ekf.reset(first.pose_fix.pose, 0.05, 0.05); r.attach(ekf); r.start()
 print("moving", flush=True)
 while True:
-    r.step(VelocityCommand(0.0, 1.2))
+    try:
+        r.step(VelocityCommand(0.0, 1.2))
+    except RobotInterrupted:  # a loaded machine may starve the link for a moment
+        pass
 """
 
 
@@ -222,7 +226,7 @@ def main() -> None:
     args = ap.parse_args()
     res: dict = {"cpus": os.cpu_count()}
     if not args.no_mpc:
-        print("MPC solve, same closed loop, 300 ticks:")
+        print("MPC solve, same closed loop, 250 ticks (the first left out):")
         res["mpc"] = mpc()
         for k, v in res["mpc"].items():
             print(f"  {k}: median {v['solve_ms']['p50']:.3f} ms, p99 {v['solve_ms']['p99']:.3f} ms "

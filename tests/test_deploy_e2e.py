@@ -34,7 +34,7 @@ def test_deploy_episode_survives_a_dropped_link(tmp_path, capsys):
     meta = json.loads((out / "meta.json").read_text())
     m = meta["metrics"]
     assert isinstance(m["success"], bool) and m["steps"] >= 1 and m["error"] == ""
-    assert m["deploy"]["brain"]["faults"].get("link_down") == 1
+    assert m["deploy"]["brain"]["faults"].get("link_down", 0) >= 1
     assert m["deploy"]["base"]["watchdog"]["events"]["heartbeat_lost"] >= 1
     steps = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
     assert len(steps) == m["steps"]

@@ -111,6 +111,7 @@ class CurveServer:
         self.auth: _CountingAuthenticator | None = None
         self._monitors: list[zmq.Socket] = []
         self.handshake_failures = 0
+        self._verdicts = (0, 0)
 
     def start(self, ctx: zmq.Context) -> None:
         self.auth = _CountingAuthenticator(ctx)
@@ -138,10 +139,14 @@ class CurveServer:
 
     def stats(self) -> dict:
         self.poll()
-        return {"curve": True, "handshake_failures": self.handshake_failures,
-                "zap_denied": self.auth.denied if self.auth else 0, "zap_allowed": self.auth.allowed if self.auth else 0}
+        if self.auth is not None:
+            self._verdicts = (self.auth.denied, self.auth.allowed)
+        denied, allowed = self._verdicts
+        return {"curve": True, "handshake_failures": self.handshake_failures, "zap_denied": denied,
+                "zap_allowed": allowed}
 
     def stop(self) -> None:
+        self.stats()  # keep the counts
         for m in self._monitors:
             m.close(0)
         self._monitors = []
