@@ -131,6 +131,7 @@ class LinkRobot:
         self._hb_seq = 0
         self.fault = ""
         """Why the base is held ("" = healthy)."""
+        self._fault_epoch = 0
         self.faults: dict[str, int] = {}
         """Faults seen, by kind."""
         self.tick_starts: deque[float] = deque(maxlen=200_000)
@@ -286,10 +287,13 @@ class LinkRobot:
         return out
 
     # -- internals: requests ----------------------------------------------------------------
-    def _request(self, type_: str, fields: dict, timeout: float, expect: str) -> Message:
+    def _request(self, type_: str, fields: dict, timeout: float, expect: str, resend_after_fault: bool = False) -> Message:
         """Send a request, wait for the reply with its req id. Raises TimeoutError, SchemaError
-        (VersionMismatch), or RuntimeError for an error reply."""
+        (VersionMismatch), or RuntimeError for an error reply. With `resend_after_fault`, a
+        request whose wait saw a link fault come and go is sent again (its reply may have been
+        lost with the connection)."""
         with self._req_lock:
+            epoch = self._fault_epoch
             self._req_id += 1
             req = self._req_id
             self.req.send_multipart(encode(type_, {"req": req, **fields}), zmq.NOBLOCK)
@@ -298,6 +302,13 @@ class LinkRobot:
                 left = t_end - time.monotonic()
                 if left <= 0 or self._closing:
                     raise TimeoutError(f"no {expect} reply within {timeout:.1f} s")
+                if resend_after_fault and epoch != self._fault_epoch and not self.fault:
+                    epoch = self._fault_epoch
+                    self._req_id += 1
+                    req = self._req_id
+                    log.info("asking the base again for %s after a link fault", expect)
+                    self.req.send_multipart(encode(type_, {"req": req, **fields}), zmq.NOBLOCK)
+                    t_end = time.monotonic() + timeout
                 if not self.req.poll(min(left, 0.1) * 1e3):
                     continue
                 msg = schema.decode(self.req.recv_multipart())
@@ -314,7 +325,7 @@ class LinkRobot:
     def _camera_request(self, type_: str, fields: dict, expect: str) -> Message:
         for attempt in range(3):
             try:
-                return self._request(type_, fields, self.config.request_timeout_s, expect)
+                return self._request(type_, fields, self.config.request_timeout_s, expect, resend_after_fault=True)
             except TimeoutError:
                 if not self.fault:
                     raise LinkDown(f"the base sent no {expect} within {self.config.request_timeout_s:.0f} s") from None
@@ -455,6 +466,7 @@ class LinkRobot:
     def _set_fault(self, why: str, kind: str) -> None:
         if why != self.fault:
             if not self.fault:
+                self._fault_epoch += 1
                 self.faults[kind] = self.faults.get(kind, 0) + 1
                 log.warning("holding the base: %s", why)
             with self._cv:
