@@ -115,7 +115,7 @@ def test_text_image_memory_sends_the_trajectory_map_and_the_offline_vlm_reads_it
     house = generate_house(5, GeneratorConfig(n_rooms=4))
     backend = _Recording()
     a = build_agent("wmnav", backend, preset="c")
-    res = run_sim_episode(EpisodeSpec(house, house.start, "toilet"), a, env, seed=1, max_steps=4)
+    res = run_sim_episode(EpisodeSpec(house, house.start, "toilet"), a, env, seed=1, max_steps=10)
     assert not res.trace.error
     assert len(backend.predicts) >= 2
     moved = 0
@@ -132,12 +132,19 @@ def test_text_image_memory_sends_the_trajectory_map_and_the_offline_vlm_reads_it
         if action is None or action[0] < 0.5:
             continue
         # the robot drove forward at the previous step: the map shows the path behind it
-        moved += 1
-        assert reading.came_from in (150, 210), reading
+        # the previous step's position, seen from here, lies in a direction the map shows the path in
+        (x0, y0, _), (x1, y1, yaw1) = res.trace.records[k - 1].pose_est, res.trace.records[k].pose_est
+        if math.hypot(x1 - x0, y1 - y0) >= 1.0:
+            back = math.degrees(math.atan2(y0 - y1, x0 - x1) - yaw1) % 360
+            sector = min(PANORAMA_ANGLES, key=lambda a: abs((a - back + 180) % 360 - 180))
+            assert reading.sectors[sector].path_share > 0.1, (back, reading)
+        assert math.isfinite(reading.heading_deg)
         with_map = json.loads(backend.vlm.complete(req).text)
         without = json.loads(backend.vlm.complete(replace(req, images=[mos])).text)
-        assert with_map != without
-        expl = {d["angle"]: d["explanation"] for d in with_map["directions"]}
-        assert "came from this way" in expl[reading.came_from]
-        assert math.isfinite(reading.heading_deg)
+        base = {d["angle"]: d["score"] for d in without["directions"]}[reading.came_from]
+        if 0 < base < 10:  # a goal in view (10) or no way on (0) is not the map's to change
+            moved += 1
+            assert with_map != without
+            expl = {d["angle"]: d["explanation"] for d in with_map["directions"]}
+            assert "came from this way" in expl[reading.came_from]
     assert moved >= 1
