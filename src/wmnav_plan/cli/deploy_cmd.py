@@ -30,6 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vlm", help="VLM backend: offline (default), openai, gemini")
     p.add_argument("--vlm-config", type=Path, dest="vlm_config", help="TOML file of the VLM backend's settings")
     p.add_argument("--executor", help="optimising (default) or naive")
+    p.add_argument("--detector", help="goal detector of every agent: vlm (default) or semantic (the sim's camera)")
     p.add_argument("--steps", type=int, dest="max_steps", help="decision steps (default 40)")
     p.add_argument("--episode-seed", type=int, dest="episode_seed", help="seed of the agent's choices (default 0)")
     p.add_argument("--mpc-backend", choices=("c", "python"), default="c", dest="mpc_backend",
@@ -45,7 +46,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def resolve(args: argparse.Namespace) -> RunConfig:
     cfg = RunConfig.load(args.config) if args.config else RunConfig()
     for flag, field_ in (("goal", "goal"), ("agent", "agent"), ("preset", "preset"), ("vlm", "vlm"),
-                         ("executor", "executor"), ("max_steps", "max_steps"), ("episode_seed", "seed")):
+                         ("executor", "executor"), ("detector", "detector"), ("max_steps", "max_steps"),
+                         ("episode_seed", "seed")):
         v = getattr(args, flag)
         if v is not None:
             setattr(cfg, field_, v)
@@ -75,11 +77,12 @@ def run(args: argparse.Namespace) -> int:
     if (out / "meta.json").exists():
         return fail(f"{out} already holds a run (meta.json); choose another --out")
     from wmnav_plan.vlm.backends.errors import BackendConfigError
+    from wmnav_plan.policy.presets import needs_vlm
     from wmnav_plan.vlm.backends.factory import build_vlm, usage_meter
 
     vlm_config = Path(cfg.vlm_config) if cfg.vlm_config else None
     try:
-        vlm = build_vlm(cfg.vlm, vlm_config) if cfg.agent in ("wmnav", "vlmnav") else None
+        vlm = build_vlm(cfg.vlm, vlm_config) if needs_vlm(cfg.agent, cfg.detector) else None
     except BackendConfigError as e:
         return fail(str(e))
     from wmnav_plan.deploy.security import CurveClient
@@ -131,7 +134,7 @@ def _episode(args, cfg: RunConfig, robot, first, vlm, usage_meter) -> int:
     except OSError as e:
         print(f"wmnav-plan deploy: cannot write to {out}: {e.strerror}", file=sys.stderr)
         return 2
-    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=cfg.seed)
+    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=cfg.seed, detector=cfg.detector)
     meter = usage_meter(vlm) if vlm is not None else None
     print(f"brain -> {args.base}: find a {spec.goal_category} with {cfg.agent}"
           f"{' preset ' + cfg.preset if cfg.agent == 'wmnav' else ''} ({cfg.vlm} VLM, {cfg.executor} executor, "
