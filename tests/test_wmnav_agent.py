@@ -93,13 +93,14 @@ class FakeStack:
     """NavStack's surface for an agent: a fixed panorama, a pose that moves by the executed
     action when `move` is set, an empty occupancy map, and a log of the actions."""
 
-    def __init__(self, walls=None, pose=Pose2D(0.0, 0.0, 0.0), move=False) -> None:
+    def __init__(self, walls=None, pose=Pose2D(0.0, 0.0, 0.0), move=False, stuck=False) -> None:
         """walls: per view, the distance of a wall across it (None: open floor)."""
         walls = walls or [None] * 6
         self.views = tuple(make_view(SPEC, math.radians(h), **({} if w is None else {"boxes": (wall_box(h, w),)}))
                            for h, w in zip(PANORAMA_HEADINGS_DEG, walls))
         self.pose = pose
         self.move = move
+        self.stuck = stuck
         self.occupancy = OccupancyMap()
         self.actions: list[PolarAction] = []
 
@@ -113,7 +114,10 @@ class FakeStack:
         goal = (p.x + action.r * math.cos(a), p.y + action.r * math.sin(a))
         if self.move:
             self.pose = Pose2D(goal[0], goal[1], a)
-        return ExecutionReport("fake", action, goal, reached=True, reason="reached")
+        rep = ExecutionReport("fake", action, goal, reached=True, reason="reached")
+        if not self.stuck:  # the report says it drove there (the pose moves only with `move`)
+            rep.executed = [(0.0, p.x, p.y, p.yaw), (1.0, goal[0], goal[1], a)]
+        return rep
 
 
 def agent_for(preset, vlm, stack, detector="vlm", **over):
@@ -151,9 +155,9 @@ def test_direction_follows_the_cvm_where_raw_scores_disagree():
         chosen[preset] = rec.direction
         assert in_view(stack.actions[-1], ANGLES[rec.direction])
         if preset == "d":
-            # (the disc the robot stands on is visited: 0 in every direction's read-back)
+            # (the disc the robot stands on and the way it drove are visited: 0 in the read-back)
             assert rec.cvm_values[0] == pytest.approx(2.0, abs=0.3)
-            assert rec.cvm_values[3] == pytest.approx(7.0, abs=0.8)
+            assert rec.cvm_values[3] > rec.cvm_values[0] + 2.0
     assert chosen == {"d": 3, "a": 0}
 
 
@@ -399,3 +403,16 @@ def test_the_driven_path_is_visited_and_reads_zero():
     assert agent.cvm.value_at(0.0, 0.0) == 0.0  # the start, and the way driven
     mid = (0.5 * a.r * math.cos(a.theta), 0.5 * a.r * math.sin(a.theta))
     assert agent.cvm.value_at(*mid) == 0.0
+
+
+def test_a_move_that_gets_nowhere_marks_a_dead_end():
+    vlm = ScriptedVLM(predict=predict([[5, 9, 5, 5, 5, 5]]), explore_action=explore_first,
+                      stop=always({"stop": False}))
+    stack = FakeStack(stuck=True)
+    agent = agent_for("d", vlm, stack)
+    first = agent.step()
+    assert len(agent.dead_ends) == 1
+    gx, gy = agent.dead_ends[0]
+    assert agent.cvm.value_at(gx, gy) == 0.0
+    second = agent.step()  # the same scores: the dead end's direction now reads lower
+    assert second.cvm_values[first.direction] < first.cvm_values[first.direction]

@@ -40,6 +40,8 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
+from wmnav_plan.planning.solver_lock import IPOPT_LOCK
+
 from wmnav_plan.control import mpc_codegen
 from wmnav_plan.interfaces import VelocityCommand, wrap_angle
 
@@ -47,9 +49,9 @@ log = logging.getLogger(__name__)
 
 NZ = 7
 """Variables per stage in the NLP's vector: the state (5) then the control (2)."""
-_IPOPT_LOCK = threading.Lock()
-"""CasADi releases the GIL during a solve, and IPOPT with MUMPS is not thread-safe
-(coin-or/Ipopt#733): controllers stepped on several threads take turns at IPOPT."""
+_IPOPT_LOCK = IPOPT_LOCK
+"""The process-wide IPOPT lock (planning.solver_lock): controllers and trajectory
+optimisations on several threads take turns at IPOPT."""
 
 
 class Reference(Protocol):
@@ -292,35 +294,36 @@ class MPCController:
         self._lam_g0 = np.zeros(ng)
         inputs = [self._w0, self._p, self._lbx, self._ubx, self._lbg, self._ubg, self._lam_x0, self._lam_g0]
 
-        nlp = build_nlp(cfg)
-        ipopt_common = {"print_level": 0, "sb": "yes", "tol": cfg.tol, "mu_init": cfg.mu_init}
-        ipopt_opts = {"print_time": False, "ipopt": {**ipopt_common, "max_iter": cfg.fallback_max_iter}}
-        self._ipopt = _BufferedSolver(ca.nlpsol("mpc_ipopt", "ipopt", nlp, ipopt_opts), inputs, nx, ng, npar)
-        self.backend = "python"
-        """The backend in use: cfg.backend, or "python" after a C build failure."""
-        self.backend_fallbacks = 0
-        """1 when `backend="c"` was asked for but the C solver could not be built or loaded."""
-        self._primary: _BufferedSolver | object
-        if cfg.solver == "sqp":
-            self._primary = None
-            sqp = sqp_solver(cfg)
-            if cfg.backend == "c":
-                self._primary = mpc_codegen.load_c_solver(sqp, cfg.compiler, cfg.cache_dir, inputs, nx, ng, npar)
+        with IPOPT_LOCK:  # building CasADi solvers on two threads at once crashed (planning.solver_lock)
+            nlp = build_nlp(cfg)
+            ipopt_common = {"print_level": 0, "sb": "yes", "tol": cfg.tol, "mu_init": cfg.mu_init}
+            ipopt_opts = {"print_time": False, "ipopt": {**ipopt_common, "max_iter": cfg.fallback_max_iter}}
+            self._ipopt = _BufferedSolver(ca.nlpsol("mpc_ipopt", "ipopt", nlp, ipopt_opts), inputs, nx, ng, npar)
+            self.backend = "python"
+            """The backend in use: cfg.backend, or "python" after a C build failure."""
+            self.backend_fallbacks = 0
+            """1 when `backend="c"` was asked for but the C solver could not be built or loaded."""
+            self._primary: _BufferedSolver | object
+            if cfg.solver == "sqp":
+                self._primary = None
+                sqp = sqp_solver(cfg)
+                if cfg.backend == "c":
+                    self._primary = mpc_codegen.load_c_solver(sqp, cfg.compiler, cfg.cache_dir, inputs, nx, ng, npar)
+                    if self._primary is None:
+                        self.backend_fallbacks = 1
+                    else:
+                        self.backend = "c"
                 if self._primary is None:
-                    self.backend_fallbacks = 1
-                else:
-                    self.backend = "c"
-            if self._primary is None:
-                self._primary = _BufferedSolver(sqp, inputs, nx, ng, npar)
-        elif cfg.solver == "fatrop":
-            fatrop_opts = {
-                "structure_detection": "auto", "equality": [True] * ng, "expand": True, "print_time": False,
-                "fatrop": {"print_level": 0, "max_iter": cfg.max_iter, "tol": cfg.tol, "mu_init": cfg.mu_init},
-            }
-            self._primary = _BufferedSolver(ca.nlpsol("mpc_fatrop", "fatrop", nlp, fatrop_opts), inputs, nx, ng, npar)
-        else:
-            primary_opts = {"print_time": False, "ipopt": {**ipopt_common, "max_iter": cfg.max_iter}}
-            self._primary = _BufferedSolver(ca.nlpsol("mpc_ipopt1", "ipopt", nlp, primary_opts), inputs, nx, ng, npar)
+                    self._primary = _BufferedSolver(sqp, inputs, nx, ng, npar)
+            elif cfg.solver == "fatrop":
+                fatrop_opts = {
+                    "structure_detection": "auto", "equality": [True] * ng, "expand": True, "print_time": False,
+                    "fatrop": {"print_level": 0, "max_iter": cfg.max_iter, "tol": cfg.tol, "mu_init": cfg.mu_init},
+                }
+                self._primary = _BufferedSolver(ca.nlpsol("mpc_fatrop", "fatrop", nlp, fatrop_opts), inputs, nx, ng, npar)
+            else:
+                primary_opts = {"print_time": False, "ipopt": {**ipopt_common, "max_iter": cfg.max_iter}}
+                self._primary = _BufferedSolver(ca.nlpsol("mpc_ipopt1", "ipopt", nlp, primary_opts), inputs, nx, ng, npar)
 
         self._ref: Reference | None = None
         self._t0: float | None = None

@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from .solver_lock import IPOPT_LOCK
+
 from wmnav_plan.grid import densify
 from wmnav_plan.planning.gridmap import GridMap
 
@@ -273,11 +275,12 @@ class TrajectoryOptimizer:
             w += [X[k], U[k]]
         w += [X[n], T]
         p = ca.vertcat(ca.vec(ref), ca.vec(mref), r2, mr2)
-        solver = ca.nlpsol(
-            f"trajopt{n}", "ipopt", {"x": ca.vertcat(*w), "p": p, "f": f, "g": ca.vertcat(*g)},
-            {"print_time": False,
-             "ipopt": {"print_level": 0, "sb": "yes", "max_iter": cfg.max_iter, "tol": cfg.tol}},
-        )
+        with IPOPT_LOCK:
+            solver = ca.nlpsol(
+                f"trajopt{n}", "ipopt", {"x": ca.vertcat(*w), "p": p, "f": f, "g": ca.vertcat(*g)},
+                {"print_time": False,
+                 "ipopt": {"print_level": 0, "sb": "yes", "max_iter": cfg.max_iter, "tol": cfg.tol}},
+            )
         self._nlps[n] = (solver, np.array(lbg), np.array(ubg))
         return self._nlps[n]
 
@@ -322,7 +325,8 @@ class TrajectoryOptimizer:
         guess = self._initial_guess(n, tk, ts, xy, yaw, x0, t_ref)
         p = np.concatenate([ref.T.ravel(order="F"), mref.T.ravel(order="F"), radii**2, mradii**2])
         t_solve = time.perf_counter()
-        sol = solver(x0=guess, p=p, lbx=lbx, ubx=ubx, lbg=lbg_arr, ubg=ubg_arr)
+        with IPOPT_LOCK:  # IPOPT/MUMPS is not thread-safe (planning.solver_lock)
+            sol = solver(x0=guess, p=p, lbx=lbx, ubx=ubx, lbg=lbg_arr, ubg=ubg_arr)
         stats = solver.stats()
         self.last_nlp_ms = 1e3 * (time.perf_counter() - t_solve)
         w = np.asarray(sol["x"]).ravel()

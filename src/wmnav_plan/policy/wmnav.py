@@ -77,6 +77,9 @@ class WMNavConfig:
     """Distance scale of the frontier term: a frontier d metres away counts exp(-d / this)."""
     frontier_full_cells: int = 40
     """A frontier group of this many cells counts in full; smaller ones in proportion."""
+    dead_end_radius: float = 1.0
+    """A move that got nowhere marks this much around its goal point visited, and frontiers
+    there are ignored (beyond the paper, for every CVM preset), metres."""
     history_steps: int = 5
     """Earlier steps written into the text-image memory prompt."""
     mosaic_width: int = MOSAIC_WIDTH
@@ -135,6 +138,8 @@ class WMNavAgent:
         self.approaching: tuple[int, float] | None = None
         """(cluster id, distance at the start) of the last move's approach (None: explored)."""
         self.since_turnaround = 0
+        self.dead_ends: list[tuple[float, float]] = []
+        """Goal points of moves that got nowhere (marked visited; frontiers there ignored)."""
         self.history: list[str] = []
         self.prev_image: VLMImage | None = None
         self.trail: list[tuple[int, float, float]] = []
@@ -222,6 +227,9 @@ class WMNavAgent:
         if cfg.memory == "cvm":  # regions visited (and found without the goal) get 0
             path = [(e[1], e[2]) for e in rep.executed] or [(stack.pose.x, stack.pose.y)]
             self.cvm.mark_visited([(pose.x, pose.y)] + path)
+            if action.r >= 0.5 and rep.path_length < 0.2:  # a move that got nowhere: not that way again
+                self.dead_ends.append(rep.goal)
+                self.cvm.mark_visited([rep.goal], radius=cfg.dead_end_radius)
         rec.timing["execute"] = time.perf_counter() - t
         return rec
 
@@ -328,6 +336,8 @@ class WMNavAgent:
         wy = occ.origin[1] + (cents[:, 0] + 0.5) * occ.resolution
         d = np.hypot(wx - pose.x, wy - pose.y)
         value = np.minimum(1.0, sizes / cfg.frontier_full_cells) * np.exp(-d / cfg.frontier_range)
+        for gx, gy in self.dead_ends:
+            value[np.hypot(wx - gx, wy - gy) <= cfg.dead_end_radius] = 0.0
         bearing = np.arctan2(wy - pose.y, wx - pose.x) - pose.yaw
         half = math.pi / len(pano.views)
         for k, v in enumerate(pano.views):

@@ -4,10 +4,10 @@ from scene readings (vlm.scene_reading) and the commonsense priors (vlm.priors).
 Direction score (predict), per tile:
 - 10 when the goal is visible;
 - 0 when there is no way on: floor covers less than `no_way_floor_frac` of the lower half;
-- 0 when the tile shows its room to the boundary (floor ends at walls or furniture in at
-  least `seen_empty_enclosed` of the columns), no other room glimpsed through an opening
-  (another room holding most of the tile's floor is seen, not glimpsed), and no object that
-  usually stands near the goal: a room seen and without the goal (the paper:
+- 0 when the tile shows the room the robot is in to its boundary (floor ends at walls or
+  furniture in at least `seen_empty_enclosed` of the columns), no other room glimpsed
+  through an opening, and no object that usually stands near the goal (a tile looking into
+  another room keeps a commonsense score: that room is not seen whole from its doorway): a room seen and without the goal (the paper:
   "regions visited and found without the goal get 0");
 - otherwise 1 + round(8 L), with L in [0, 1]:
     L = (1 - w_novelty - w_floor) max(here, doorway_discount * doorway)
@@ -210,7 +210,8 @@ def predict_direction(angle: int, reading: SceneReading, priors: Priors, cfg: Wo
         return Direction(angle, 0, f"{what[0].upper() + what[1:]} close ahead; no floor to move on.")
     glimpsed = [r for r, f in reading.floor_room_frac.items()
                 if r != reading.current_room and cfg.glimpse_min_frac <= f < 0.5 * reading.floor_frac]
-    if (reading.enclosed >= cfg.seen_empty_enclosed and not glimpsed
+    in_own_room = reading.dominant_room is None or reading.dominant_room == reading.current_room
+    if (in_own_room and reading.enclosed >= cfg.seen_empty_enclosed and not glimpsed
             and not _object_lead(reading, priors, cfg)):
         room = reading.dominant_room
         where = f"The {ROOM_NAMES[room]}" if room else "The room"
