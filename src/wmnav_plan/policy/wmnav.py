@@ -141,7 +141,6 @@ class WMNavAgent:
         self.dead_ends: list[tuple[float, float]] = []
         """Goal points of moves that got nowhere (marked visited; frontiers there ignored)."""
         self.history: list[str] = []
-        self.prev_image: VLMImage | None = None
         self.trail: list[tuple[int, float, float]] = []
         """(step number, x, y) of the pose estimate at each text-image memory step."""
         p = stack.pose
@@ -216,7 +215,6 @@ class WMNavAgent:
                     return rec
             action = self._explore(rec, pano, navs, best)
         rec.timing["act"] = time.perf_counter() - t
-        self.prev_image = _image(view, caption="previous chosen view")
         rec.goal_clusters = [{"id": c.id, "point": list(c.point), "sightings": len(c.points)}
                              for c in self.goals.clusters]
 
