@@ -57,8 +57,10 @@ def episodes(n: int, steps: int, size: str, work: Path) -> dict:
         base_pid = base.proc.pid
         out = work / f"deploy_{seed}"
         t1 = time.monotonic()
-        brain = subprocess.Popen(cli("deploy", "--base", base.url, "--steps", str(steps), "--out", str(out)),
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        log_path = work / f"deploy_{seed}.log"
+        with log_path.open("w") as log_file:  # a file, not a pipe: a full pipe would block the brain
+            brain = subprocess.Popen(cli("deploy", "--base", base.url, "--steps", str(steps), "--out", str(out)),
+                                     stdout=log_file, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
         brain_rss = base_rss = 0.0
         while brain.poll() is None:
             brain_rss = max(brain_rss, peak_rss_mb(brain.pid))
@@ -67,7 +69,7 @@ def episodes(n: int, steps: int, size: str, work: Path) -> dict:
         brain_wall = time.monotonic() - t1
         base.stop()
         if brain.returncode != 0:
-            rows.append({"seed": seed, "error": brain.stderr.read()[-500:]})
+            rows.append({"seed": seed, "error": log_path.read_text()[-500:]})
             continue
         meta = json.loads((out / "meta.json").read_text())
         m = meta["metrics"]
