@@ -208,3 +208,24 @@ def test_start_snaps_to_the_nearest_navigable_cell_only_within_its_reach():
         start_component(idx.grid, h, snap=0.05)
     wide = start_component(idx.grid, h, snap=0.5)
     assert np.array_equal(wide, idx.component)
+
+
+def test_off_grid_closest_goal_measure_end_and_shared_index():
+    """The closest instance by straight line from a cell with no reachable neighbour; the
+    measures read the path's last point; HouseGoals' indexes use its config and share its grid."""
+    rooms = [("a", "living_room", (0.0, 0.0, 6.0, 4.0)), ("b", "bedroom", (6.0, 0.0, 9.0, 4.0))]
+    objs = [chair("chair_0", 1.0, 2.0), chair("chair_1", 5.0, 2.0)]
+    h = rect_house(rooms, objects=objs, start=(3.025, 2.025, 0.0))
+    idx = GoalIndex(h, "chair")
+    assert idx.closest_goal(7.525, 3.525) == "chair_1"  # room b: no door, the Euclidean fallback
+    assert idx.closest_goal(-0.4, 2.0) == "chair_0"  # outside the house, beside chair_0
+    path = [(3.025, 2.025), (1.025, 1.025), (3.025, 1.025), (4.525, 2.025)]
+    d0 = idx.distance_to_goal(*path[0])
+    m = idx.measure(d0, path, stopped=False)
+    assert m.distance_to_goal == idx.distance_to_goal(4.525, 2.025) == 0.0
+    assert m.lenient_success and not m.success and m.lenient_spl == pytest.approx(d0 / max(d0, m.path_length))
+    hg = HouseGoals(h, MeasureConfig(goal_radius=0.5))
+    near = hg.index("chair")
+    assert near.grid is hg.grid and near.region.sum() < idx.region.sum()
+    assert near.distance_to_goal(1.025, 1.025) > 0.0 == idx.distance_to_goal(1.025, 1.025)
+    assert np.array_equal(near.component, hg.component) and near.structure is hg.structure
