@@ -40,7 +40,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -213,7 +213,7 @@ class Cell:
     key: str
     rate: float
     config: Any
-    """Its experiment.eval_runner.EvalConfig."""
+    """Its experiment.config.ExperimentConfig."""
     out: Path
     info: dict[str, Any]
     """load_jobs' facts about the dataset."""
@@ -232,7 +232,7 @@ class Cell:
 
 def resolve(args: argparse.Namespace) -> dict[str, Any]:
     """Checked settings of the arguments; raises BenchError."""
-    from wmnav_plan.experiment.run_config import SIM_CONFIGS
+    from wmnav_sim.config import SIM_PRESETS as SIM_CONFIGS
     from wmnav_plan.policy.presets import DETECTORS
 
     agents = [a for a in str(args.agents).split(",") if a]
@@ -268,20 +268,21 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
 def make_cells(args: argparse.Namespace, s: dict[str, Any]) -> tuple[list[Cell], dict[str, list]]:
     """Every cell of the run (main cells first, then the sweep's), and each set's jobs."""
     from wmnav_plan.cli.eval_cmd import load_jobs
-    from wmnav_plan.experiment.eval_runner import EvalConfig
+    from wmnav_plan.experiment.config import ExperimentConfig, override
 
     cells, jobs = [], {}
     for name in s["sets"]:
         spec = DatasetSpec(name, seed=args.seed, generated=args.generated)
         path = ensure_dataset(spec, args.out, args.limit)
-        base = EvalConfig(episodes=str(path.resolve()), sim=args.sim, width=s["width"], height=s["height"],
-                          max_steps=args.steps, limit=args.limit, detector=args.detector, executor=args.executor)
+        base = override(ExperimentConfig(), episodes=str(path.resolve()), sim=args.sim, width=s["width"],
+                        height=s["height"], max_steps=args.steps, limit=args.limit, detector=args.detector,
+                        executor=args.executor)
         jobs[name], info = load_jobs(base)
         info["selected_scenes"] = [j.episode.scene_id for j in jobs[name]]
         for rate in s["noise_rates"]:
             for key in (s["agents"] if not rate else s["sweep"]):
                 agent, preset = agent_of(key)
-                cfg = replace(base, agent=agent, preset=preset, hallucination=rate)
+                cfg = override(base, agent=agent, preset=preset, hallucination=rate)
                 cells.append(Cell(name, key, rate, cfg, args.out / "runs" / name / cell_name(key, rate), info))
     return cells, jobs
 
@@ -386,7 +387,7 @@ def build_results(cells: list[Cell], settings: dict[str, Any]) -> dict[str, Any]
         rows = list(c.rows.values())
         s = sets.setdefault(c.set, {"dataset": _dataset_facts(c), "agents": {}})
         if not c.rate:
-            s["agents"][c.key] = {"agent": c.config.agent, "preset": c.config.preset if c.key in PRESET_KEYS else None,
+            s["agents"][c.key] = {"agent": c.config.agent.name, "preset": c.config.agent.preset if c.key in PRESET_KEYS else None,
                                   "complete": len(rows) == c.wanted, **(summarise(rows) if rows else {"n_episodes": 0})}
         if c.key in settings["sweep"] and rows:
             noise.setdefault(c.set, {}).setdefault(c.key, {})[f"{c.rate:g}"] = summarise_noise(rows, c.wanted)

@@ -23,22 +23,21 @@ VARIANTS = ("map", "ignored")
 
 
 def run(episodes: str, limit: int, variants: list[str], max_steps: int) -> list[dict]:
-    from wmnav_sim.env import SIM_PRESETS, SimEnv
-
     from wmnav_plan.cli.eval_cmd import load_jobs
-    from wmnav_plan.experiment.eval_runner import EvalConfig, episode_seed
+    from wmnav_plan.experiment.config import ExperimentConfig, override
     from wmnav_plan.experiment.sim_episode import EpisodeSpec, run_sim_episode
-    from wmnav_plan.interfaces import CameraSpec
+    from wmnav_plan.experiment.sim_setup import episode_seed, make_env
     from wmnav_plan.policy.presets import build_agent
     from wmnav_plan.vlm.offline import OfflineVLM, OfflineVLMConfig
     from wmnav_plan.vlm.offline_memory import MemoryMapConfig
 
-    cfg = EvalConfig(episodes=str(Path(episodes).resolve()), preset="c", limit=limit, max_steps=max_steps)
+    cfg = override(ExperimentConfig(), episodes=episodes, preset="c", limit=limit, max_steps=max_steps,
+                   width=320, height=240)
     jobs, _ = load_jobs(cfg)
     configs = {"map": OfflineVLMConfig(),
                "ignored": OfflineVLMConfig(memory_map=replace(MemoryMapConfig(), min_grey_share=1.1))}
     rows = []
-    with SimEnv(replace(SIM_PRESETS[cfg.sim], camera=CameraSpec(width=cfg.width, height=cfg.height))) as env:
+    with make_env(cfg) as env:
         for job in jobs:
             ep = job.episode
             seed = episode_seed(ep.episode_id)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from wmnav_plan.cli.main import main as cli_main
-from wmnav_plan.experiment.eval_runner import EvalConfig
+from wmnav_plan.experiment.config import ExperimentConfig, override
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -99,7 +99,7 @@ def _cells(abl, tmp_path):
         for key, every, rate in (("a", 3, 0.0), ("f", 2, 0.0), ("frontier", 1, 0.0), ("f", 3, 0.1),
                                  ("f", 6, 0.3)):
             agent, preset = abl.agent_of(key)
-            c = abl.Cell(set_name, key, rate, EvalConfig(agent=agent, preset=preset, hallucination=rate),
+            c = abl.Cell(set_name, key, rate, override(ExperimentConfig(), agent=agent, preset=preset, hallucination=rate),
                          tmp_path / set_name / abl.cell_name(key, rate), info)
             c.rows = {r["episode_id"]: r for r in _rows(6, every, fp_every=2)}
             c.wanted = 6 if key != "a" else 8
@@ -141,7 +141,7 @@ def test_orderings_are_checked_on_point_estimates(abl, tmp_path):
     settings = {"detector": "semantic", "steps": 40, "width": 320, "height": 240,
                 "sim": "realistic", "executor": "optimising", "sweep": [], "noise_rates": [0.0]}
     cells = [c for c in _cells(abl, tmp_path) if not c.rate]
-    b = abl.Cell("procthor", "b", 0.0, EvalConfig(preset="b"), tmp_path / "b", cells[0].info)
+    b = abl.Cell("procthor", "b", 0.0, override(ExperimentConfig(), preset="b"), tmp_path / "b", cells[0].info)
     b.rows, b.wanted = {r["episode_id"]: r for r in _rows(6, 6)}, 6
     md = abl.markdown(abl.build_results(cells + [b], settings))
     assert "b > a: does not hold (0.17 vs 0.33)" in md
@@ -161,19 +161,19 @@ def test_bad_arguments_exit_2(abl, tmp_path, capsys):
 def test_eval_cli_checks_detector_and_hallucination(tmp_path, capsys):
     base = ["eval", "--episodes", str(tmp_path / "none.json.gz"), "--out", str(tmp_path / "o")]
     assert cli_main(base + ["--detector", "oracle"]) == 2
-    assert "unknown detector" in capsys.readouterr().err
+    assert "agent.detector must be one of" in capsys.readouterr().err
     assert cli_main(base + ["--hallucination", "1.5"]) == 2
-    assert "--hallucination must be in [0, 1]" in capsys.readouterr().err
+    assert "false_detection_prob must be in [0, 1]" in capsys.readouterr().err
 
 
 def test_make_vlm_hallucination_is_the_offline_false_detection_rate():
-    from wmnav_plan.experiment.eval_runner import make_vlm
+    from wmnav_plan.experiment.config import ConfigError, make_vlm
 
-    vlm = make_vlm("offline", "", 0.2, seed=7)
+    vlm = make_vlm(override(ExperimentConfig(), hallucination=0.2), seed=7)
     assert vlm.config.false_detection_prob == 0.2 and vlm.config.seed == 7
-    assert make_vlm("offline").config.false_detection_prob == 0.0
-    with pytest.raises(ValueError, match="offline VLM"):
-        make_vlm("gemini", "", 0.1)
+    assert make_vlm(ExperimentConfig()).config.false_detection_prob == 0.0
+    with pytest.raises(ConfigError, match="vlm.offline must be the defaults unless the backend is offline"):
+        override(ExperimentConfig(), vlm="gemini", hallucination=0.1)
 
 
 @pytest.mark.slow

@@ -81,7 +81,7 @@ def test_metrics_match_hand_computed_spl(serial, dataset):
     assert sum(c["count"] for c in res["failure_causes"].values()) == n - sum(r["success"] for r in rows)
     assert res["vlm"]["calls"] == sum(r["vlm_calls"] for r in rows)
     assert set(res["timing"]["step_median_s"]) >= {"observe", "execute"}
-    assert res["config"]["eval"]["agent"] == "wmnav" and res["config"]["wmnav"]["memory"] == "cvm"
+    assert res["config"]["experiment"]["agent"]["name"] == "wmnav" and res["config"]["wmnav"]["memory"] == "cvm"
     assert "Habitat" in res["rules"]["success"] and "WMNav" in res["rules"]["success_lenient"]
 
 
@@ -98,10 +98,11 @@ def test_two_workers_give_the_same_results(serial, dataset, tmp_path):
 
 def test_reused_env_gives_the_results_of_a_fresh_one(dataset):
     """The second episode in an env that ran the first (same house) equals it in a new env."""
-    from wmnav_plan.experiment import eval_runner as er
     from wmnav_plan.cli.eval_cmd import load_jobs
+    from wmnav_plan.experiment import eval_runner as er
+    from wmnav_plan.experiment.config import ExperimentConfig, override
 
-    cfg = er.EvalConfig(episodes=str(dataset), width=128, height=96, max_steps=3)
+    cfg = override(ExperimentConfig(), episodes=str(dataset), width=128, height=96, max_steps=3)
     jobs, _ = load_jobs(cfg)
     same_house = [j for j in jobs if j.episode.scene_id == jobs[0].episode.scene_id][:2]
     assert len(same_house) == 2
@@ -116,7 +117,7 @@ def test_reused_env_gives_the_results_of_a_fresh_one(dataset):
 
 
 def test_seed_depends_on_the_episode_id_only():
-    from wmnav_plan.experiment.eval_runner import episode_seed
+    from wmnav_plan.experiment.sim_setup import episode_seed
 
     assert episode_seed("7") == episode_seed("7") != episode_seed("8")
     assert 0 < episode_seed("") < 2**31

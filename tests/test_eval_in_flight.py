@@ -8,11 +8,12 @@ from dataclasses import replace
 import pytest
 
 from wmnav_plan.experiment import eval_runner
-from wmnav_plan.experiment.eval_runner import EpisodeJob, EvalConfig, run_local, run_serial
+from wmnav_plan.experiment.config import ExperimentConfig, override
+from wmnav_plan.experiment.eval_runner import EpisodeJob, run_local, run_serial
 from wmnav_sim.episodes.model import Episode
 from wmnav_sim.house.generator import GeneratorConfig, generate_house
 
-CFG = EvalConfig(agent="random", width=96, height=72, max_steps=3)
+CFG = override(ExperimentConfig(), agent="random", width=96, height=72, max_steps=3)
 SAME = ("episode_id", "success", "spl", "steps", "path_length", "distance_to_goal", "collisions", "sim_time_s",
         "stopped", "failure_cause")
 

@@ -14,7 +14,7 @@ from wmnav_plan.experiment.eval_store import dumps_row
 def fake_eval(d: Path, successes: list[bool], agent: str = "wmnav", complete: bool = True) -> Path:
     """An eval directory with hand-made rows (SPL 0.5 per success, DTG 0 or 3 m)."""
     d.mkdir(parents=True)
-    (d / "config.toml").write_text(f'[eval]\nagent = "{agent}"\npreset = "f"\n')
+    (d / "config.toml").write_text(f'[agent]\nname = "{agent}"\npreset = "f"\n')
     rows = [{"episode_id": str(k), "scene_id": "gen:1", "object_category": "bed" if k % 2 else "chair",
              "success": ok, "spl": 0.5 if ok else 0.0, "soft_spl": 0.5 if ok else 0.1,
              "distance_to_goal": 0.0 if ok else 3.0, "success_lenient": ok, "steps": 4, "path_length": 6.0,

@@ -30,7 +30,7 @@ def test_every_output_is_present_and_readable(run_dir):
     n = meta["metrics"]["steps"]
     assert n == len(steps) >= 1
     assert meta["robot"]["v_max"] > 0 and meta["robot"]["control_dt"] > 0
-    assert tomllib.loads((run_dir / "config.toml").read_text())["run"]["max_steps"] == 3
+    assert tomllib.loads((run_dir / "config.toml").read_text())["episodes"]["max_steps"] == 3
     maps = np.load(run_dir / "maps.npz")
     assert {"true_path", "est_path", "occupancy_00", "cvm_00"} <= set(maps.files)
     assert maps["true_path"].shape[1] == 3 and len(maps["true_path"]) >= 2

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fakevlm_server import FakeVLMServer
-from wmnav_plan.experiment.run_config import ConfigError, RunConfig
+from wmnav_plan.experiment.config import ConfigError, ExperimentConfig, override
 from wmnav_plan.interfaces import VLMImage, VLMReply, VLMRequest
 from wmnav_plan.vlm.backends.cache import CachedVLM, request_key
 from wmnav_plan.vlm.backends.errors import BackendConfigError, VLMCacheMiss
@@ -232,10 +232,9 @@ def test_the_openai_backend_needs_a_model_and_its_key_variable(tmp_path, monkeyp
 
 # -- the run config --------------------------------------------------------------------------
 def test_run_config_accepts_the_backends_and_saves_the_config_path(tmp_path):
-    cfg = RunConfig(vlm="gemini", vlm_config="/etc/wmnav/gemini.toml")
-    cfg.validate()
+    cfg = override(ExperimentConfig(), vlm="gemini", vlm_config="/etc/wmnav/gemini.toml")
     cfg.save(tmp_path / "config.toml")
-    back = RunConfig.load(tmp_path / "config.toml")
-    assert (back.vlm, back.vlm_config) == ("gemini", "/etc/wmnav/gemini.toml")
-    with pytest.raises(ConfigError, match="vlm must be one of offline, openai, gemini"):
-        RunConfig(vlm="gpt").validate()
+    back = ExperimentConfig.load(tmp_path / "config.toml")
+    assert (back.vlm.backend, back.vlm.settings) == ("gemini", "/etc/wmnav/gemini.toml")
+    with pytest.raises(ConfigError, match="vlm.backend must be one of offline, openai, gemini"):
+        override(ExperimentConfig(), vlm="gpt")

@@ -18,7 +18,7 @@ import logging
 import math
 import tempfile
 import threading
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,62 +31,15 @@ from wmnav_plan.interfaces import (
 )
 from wmnav_plan.vocabulary import PANORAMA_HEADINGS_DEG
 
+from .config import REALISTIC_ODOMETRY, SIM_PRESETS, SimConfig
 from .house.model import House, HouseError
 from .world.builder import BuiltWorld, build_house
-from .world.camera import Camera, RenderConfig, load_egl_plugin, unload_egl_plugin
+from .world.camera import Camera, load_egl_plugin, unload_egl_plugin
 from .world.contacts import ContactEvent, ContactTracker
-from .world.robot import DiffDriveRobot, DriveConfig, clip_command
-from .world.sensors import OdometryNoise, PoseFixConfig, PoseFixSource, WheelOdometry
+from .world.robot import DiffDriveRobot, clip_command
+from .world.sensors import PoseFixSource, WheelOdometry
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Everything that defines a simulated robot; identical configs and commands give
-    identical runs."""
-
-    camera: CameraSpec = field(default_factory=CameraSpec)
-    """Camera intrinsics, mounting and depth range."""
-    robot: RobotSpec = field(default_factory=RobotSpec)
-    """Footprint, limits and control period."""
-    drive: DriveConfig = field(default_factory=DriveConfig)
-    """Wheel/caster geometry and motor limits."""
-    physics_hz: float = 240.0
-    """Physics rate, steps per second."""
-    renderer: str = "auto"
-    """"auto", "tiny" or "egl" (see world.camera.RenderConfig)."""
-    near: float = 0.1
-    """Camera near plane, metres (see world.camera.RenderConfig)."""
-    far: float = 50.0
-    """Camera far plane, metres."""
-    odometry: OdometryNoise = field(default_factory=OdometryNoise)
-    """Wheel odometry errors."""
-    pose_fix: PoseFixConfig = field(default_factory=PoseFixConfig)
-    """Pose-fix rate and noise (rate 0 = no fixes)."""
-    contact_release_s: float = 0.25
-    """A contact with a body ends after this long without touching it, seconds."""
-    seed: int = 0
-    """Seed of the noise rng (numpy default_rng) and of the build colours."""
-
-    def render_config(self) -> RenderConfig:
-        return RenderConfig(renderer=self.renderer, near=self.near, far=self.far)
-
-
-
-REALISTIC_ODOMETRY = OdometryNoise(rate_std=0.02, rate_std_frac=0.01, scale_bias=(0.005, -0.003),
-                                   wheel_base_error=0.01)
-"""Wheel odometry errors that drift about 1 m in 60 s of driving at 0.3 m/s with turns
-(measured: 0.92-0.96 m over three seeds), in line with the prototype's ~1.2 m in 60 s."""
-
-SIM_PRESETS: dict[str, SimConfig] = {
-    "ideal": SimConfig(),
-    "realistic": SimConfig(odometry=REALISTIC_ODOMETRY, pose_fix=PoseFixConfig(rate_hz=1.0)),
-    "odometry_only": SimConfig(odometry=REALISTIC_ODOMETRY),
-}
-"""Named simulator configurations: "ideal" (perfect encoders, no fixes), "realistic" (noisy
-biased odometry + 1 Hz pose fixes of 5 cm / 3 deg; the navigation default) and
-"odometry_only" (the same odometry, no fixes)."""
 
 
 class SimEnv:

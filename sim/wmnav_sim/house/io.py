@@ -14,9 +14,11 @@ import math
 from pathlib import Path
 from typing import Any
 
+from wmnav_plan.files import read_text
+
 from .model import Door, House, HouseError, HouseObject, Room, Wall
-from .validate import validate_house
 from .shipped import PREFIX, is_shipped_ref, shipped_house_text
+from .validate import validate_house
 
 FORMAT = "wmnav-house"
 VERSION = 1
@@ -124,12 +126,7 @@ def load_house(path: str | Path) -> House:
     else:
         p = Path(path)
         source = str(p)
-        try:
-            text = p.read_text()
-        except FileNotFoundError:
-            raise HouseError(f"{p}: no such file") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise HouseError(f"{p}: cannot read ({e})") from None
+        text = read_text(p, HouseError)
     try:
         d = json.loads(text)
     except json.JSONDecodeError as e:

@@ -20,44 +20,13 @@ way its own camera never sees it in either renderer.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
 
 from wmnav_plan.interfaces import Pose2D, RobotSpec, VelocityCommand, wrap_angle
 
-
-@dataclass(frozen=True)
-class DriveConfig:
-    """Physical parameters of the drive (not part of RobotSpec: the stack never sees them)."""
-
-    wheel_radius: float = 0.05
-    """Driven wheel radius, metres."""
-    wheel_base: float = 0.26
-    """Distance between the two driven wheels' contact points (track), metres. The wheels
-    (spheres) must stay inside the footprint, wheel_base / 2 + wheel_radius <= RobotSpec.radius:
-    with 0.30 they reached 0.20 m from the axis, 2 cm past the 0.18 m disc that the planner, the
-    nav grid and the episode starts assume, and touched furniture while turning in place."""
-    caster_radius: float = 0.025
-    """Caster sphere radius, metres."""
-    caster_offset: float = 0.13
-    """Casters' distance ahead of/behind the axle, metres."""
-    rear_caster_gap: float = 0.003
-    """Height of the rear caster above the floor when the robot stands level, metres. With
-    the centre of mass ahead of the axle the robot rests on three points (two wheels and the
-    front caster): four rigid contacts on a plane are statically indeterminate, and Bullet
-    sometimes put the whole weight on the two casters, leaving the wheels spinning in place."""
-    com_ahead: float = 0.02
-    """Centre of mass of the body ahead of the wheel axle, metres (see rear_caster_gap)."""
-    body_clearance: float = 0.06
-    """Gap between the floor and the body cylinder's bottom, metres."""
-    mass: float = 12.0
-    """Body mass, kg (wheels 0.5 kg and casters 0.1 kg each come on top)."""
-    max_wheel_torque: float = 5.0
-    """Torque limit of each wheel motor, N m."""
-    wheel_friction: float = 1.0
-    """Lateral friction coefficient of the wheels."""
+from ..config import DriveConfig
 
 
 def clip_command(cmd: VelocityCommand, prev: tuple[float, float], spec: RobotSpec,

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from wmnav_plan.deploy.link import DEFAULT_BASE, LinkError, parse_endpoint
-from wmnav_plan.experiment.run_config import ConfigError, RunConfig
+from wmnav_plan.experiment.config import ConfigError, ExperimentConfig, override
 
 log = logging.getLogger(__name__)
 
@@ -45,20 +45,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stats", type=Path, help="write the loop and watchdog figures (JSON) here on exit")
 
 
-def _config(args: argparse.Namespace) -> RunConfig:
-    cfg = RunConfig.load(args.config) if args.config else RunConfig()
-    for flag, field_ in (("house", "house"), ("seed", "house_seed"), ("rooms", "rooms"), ("goal", "goal"),
-                         ("sim", "sim"), ("episode_seed", "seed")):
-        v = getattr(args, flag)
-        if v is not None:
-            setattr(cfg, field_, v)
-    if args.size:
-        try:
-            cfg.width, cfg.height = (int(a) for a in args.size.lower().split("x"))
-        except ValueError:
-            raise ConfigError(f"--size must be WxH, e.g. 320x240, got {args.size!r}") from None
-    cfg.validate()
-    return cfg
+def _config(args: argparse.Namespace) -> ExperimentConfig:
+    """The ExperimentConfig of --config (or the defaults) with the given flags applied."""
+    from wmnav_plan.cli.run_cmd import parse_size
+
+    cfg = ExperimentConfig.load(args.config) if args.config else ExperimentConfig()
+    return override(cfg, house=args.house, house_seed=args.seed, rooms=args.rooms, goal=args.goal, sim=args.sim,
+                    seed=args.episode_seed, **parse_size(args.size))
 
 
 def _start(text: str | None, default) -> tuple[float, float, float]:
@@ -81,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         endpoints = parse_endpoint(args.bind)
         cfg = _config(args)
-        spec = make_episode(cfg)
+        spec, seed = make_episode(cfg)
         start = _start(args.start, spec.start)
     except (ConfigError, HouseError, SetupError, LinkError) as e:
         print(f"wmnav-plan base: {e}", file=sys.stderr)
@@ -94,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     env = make_env(cfg)
     try:
         try:
-            hw = SimBase(env, spec.house, start, spec.goal_category, seed=cfg.seed, scene_id=spec.scene_id,
+            hw = SimBase(env, spec.house, start, spec.goal_category, seed=seed, scene_id=spec.scene_id,
                          geodesic_distance=spec.geodesic_distance if args.start is None else None)
         except (HouseError, ValueError) as e:
             print(f"wmnav-plan base: {e}", file=sys.stderr)
@@ -108,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGINT, lambda *_: server.stop())
         print(f"base listening on {endpoints.requests} (ports {endpoints.port}-{endpoints.port + 2}, "
               f"{'CurveZMQ, ' + str(len(security.allowed)) + ' allowed key(s)' if security else 'NO AUTHENTICATION'}): house "
-              f"{spec.house.id}, goal {spec.goal_category}, {cfg.sim} simulator, {cfg.width}x{cfg.height} camera, "
+              f"{spec.house.id}, goal {spec.goal_category}, {args.sim or 'realistic'} simulator, "
+              f"{cfg.camera.width}x{cfg.camera.height} camera, "
               f"{args.panorama} panorama", flush=True)
         server.run(args.duration)
         stats = server.stats()

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from wmnav_plan.deploy.link import DEFAULT_BASE, LinkError, parse_endpoint
-from wmnav_plan.experiment.run_config import ConfigError, RunConfig
+from wmnav_plan.experiment.config import ConfigError, ExperimentConfig, override
 
 log = logging.getLogger(__name__)
 
@@ -43,18 +43,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("runs/deploy"), help="output directory (default runs/deploy)")
 
 
-def resolve(args: argparse.Namespace) -> RunConfig:
-    cfg = RunConfig.load(args.config) if args.config else RunConfig()
-    for flag, field_ in (("goal", "goal"), ("agent", "agent"), ("preset", "preset"), ("vlm", "vlm"),
-                         ("executor", "executor"), ("detector", "detector"), ("max_steps", "max_steps"),
-                         ("episode_seed", "seed")):
-        v = getattr(args, flag)
-        if v is not None:
-            setattr(cfg, field_, v)
-    if args.vlm_config is not None:
-        cfg.vlm_config = str(Path(args.vlm_config).resolve())
-    cfg.validate()
-    return cfg
+def resolve(args: argparse.Namespace) -> ExperimentConfig:
+    """The ExperimentConfig of --config (or the defaults) with the given flags applied."""
+    cfg = ExperimentConfig.load(args.config) if args.config else ExperimentConfig()
+    return override(cfg, goal=args.goal, agent=args.agent, preset=args.preset, vlm=args.vlm,
+                    vlm_config=args.vlm_config, executor=args.executor, detector=args.detector,
+                    max_steps=args.max_steps, seed=args.episode_seed)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -76,13 +70,12 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     if (out / "meta.json").exists():
         return fail(f"{out} already holds a run (meta.json); choose another --out")
+    from wmnav_plan.experiment.config import make_vlm, needs_vlm
     from wmnav_plan.vlm.backends.errors import BackendConfigError
-    from wmnav_plan.policy.presets import needs_vlm
-    from wmnav_plan.vlm.backends.factory import build_vlm, usage_meter
+    from wmnav_plan.vlm.backends.factory import usage_meter
 
-    vlm_config = Path(cfg.vlm_config) if cfg.vlm_config else None
     try:
-        vlm = build_vlm(cfg.vlm, vlm_config) if needs_vlm(cfg.agent, cfg.detector) else None
+        vlm = make_vlm(cfg, cfg.episodes.seed) if needs_vlm(cfg) else None
     except BackendConfigError as e:
         return fail(str(e))
     from wmnav_plan.deploy.security import CurveClient
@@ -109,21 +102,20 @@ def run(args: argparse.Namespace) -> int:
             vlm.close()
 
 
-def _episode(args, cfg: RunConfig, robot, first, vlm, usage_meter) -> int:
+def _episode(args, cfg: ExperimentConfig, robot, first, vlm, usage_meter) -> int:
+    from wmnav_plan.experiment.config import make_agent
     from wmnav_plan.experiment.deploy_episode import episode_spec, run_deploy_episode
     from wmnav_plan.experiment.run_outputs import RunRecorder
-    from wmnav_plan.experiment.sim_setup import stack_config
-    from wmnav_plan.policy.presets import build_agent
 
     out: Path = args.out
-    spec = episode_spec(robot, cfg.goal)
+    spec = episode_spec(robot, cfg.episodes.goal)
     if not spec.goal_category:
         print("wmnav-plan deploy: the base offers no goal; give --goal", file=sys.stderr)
         return 2
     ep = robot.episode or {}
-    cfg.goal = spec.goal_category
+    cfg = override(cfg, goal=spec.goal_category)
     if robot.camera is not None:
-        cfg.width, cfg.height = robot.camera.width, robot.camera.height
+        cfg = override(cfg, width=robot.camera.width, height=robot.camera.height)
     try:
         out.mkdir(parents=True, exist_ok=True)
         cfg.save(out / "config.toml")
@@ -134,10 +126,11 @@ def _episode(args, cfg: RunConfig, robot, first, vlm, usage_meter) -> int:
     except OSError as e:
         print(f"wmnav-plan deploy: cannot write to {out}: {e.strerror}", file=sys.stderr)
         return 2
-    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=cfg.seed, detector=cfg.detector)
+    agent = make_agent(cfg, vlm, cfg.episodes.seed)
     meter = usage_meter(vlm) if vlm is not None else None
-    print(f"brain -> {args.base}: find a {spec.goal_category} with {cfg.agent}"
-          f"{' preset ' + cfg.preset if cfg.agent == 'wmnav' else ''} ({cfg.vlm} VLM, {cfg.executor} executor, "
+    a = cfg.agent
+    print(f"brain -> {args.base}: find a {spec.goal_category} with {a.name}"
+          f"{' preset ' + a.preset if a.name == 'wmnav' else ''} ({cfg.vlm.backend} VLM, {cfg.stack.executor} executor, "
           f"{robot.panorama_mode} panorama) -> {out}", flush=True)
     rec = RunRecorder(out, agent)
 
@@ -148,9 +141,9 @@ def _episode(args, cfg: RunConfig, robot, first, vlm, usage_meter) -> int:
 
     from dataclasses import replace
 
-    sc = stack_config(cfg)
-    sc.execution.mpc = replace(sc.execution.mpc, backend=args.mpc_backend)
-    result = run_deploy_episode(robot, first, spec, agent, sc, max_steps=cfg.max_steps,
+    ex = cfg.stack.execution
+    sc = replace(cfg.stack, execution=replace(ex, mpc=replace(ex.mpc, backend=args.mpc_backend)))
+    result = run_deploy_episode(robot, first, spec, agent, sc, max_steps=cfg.episodes.max_steps,
                                 on_step=on_step, on_stack=rec.attach)
     try:
         result.metrics["deploy"]["base"] = robot.base_stats(timeout=2.0)

@@ -69,8 +69,8 @@ def load_run(d: Path) -> Run:
             partial = len(rows) != len(ids)
     agent = "?"
     try:
-        ev = tomllib.loads((d / CONFIG).read_text(encoding="utf-8")).get("eval", {})
-        agent = ev.get("agent", "?") + (f" {ev.get('preset')}" if ev.get("agent") == "wmnav" else "")
+        ag = tomllib.loads((d / CONFIG).read_text(encoding="utf-8")).get("agent", {})  # experiment.config
+        agent = ag.get("name", "?") + (f" {ag.get('preset')}" if ag.get("name") == "wmnav" else "")
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         pass
     return Run(d.name or str(d), agent, aggregate(rows), partial)

@@ -14,98 +14,88 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import sys
 from pathlib import Path
 
-import numpy as np
-
-from wmnav_plan.experiment.run_config import ConfigError, RunConfig
+from wmnav_plan.errors import OutputError
+from wmnav_plan.vocabulary import GOAL_CATEGORIES
 
 log = logging.getLogger(__name__)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", type=Path, help="a config.toml of an earlier run (flags override it)")
+    p.add_argument("--config", type=Path, help="a config.toml of an earlier run or eval (flags override it)")
     p.add_argument("--house", help="a house file (our JSON or ProcTHOR JSON), or a shipped ProcTHOR house: procthor:h0000")
-    p.add_argument("--seed", type=int, help="generator seed of the built-in house (default 0)")
+    p.add_argument("--seed", type=int, dest="house_seed", help="generator seed of the built-in house (default 0)")
     p.add_argument("--rooms", type=int, help="rooms of the generated house (1-12)")
-    p.add_argument("--goal", help="goal category: chair, bed, plant, toilet, tv_monitor, sofa")
+    p.add_argument("--goal", help="goal category: " + ", ".join(GOAL_CATEGORIES))
+    p.add_argument("--episodes", help="an episodes file (Habitat json.gz): run one of its episodes")
+    p.add_argument("--episode-id", dest="episode_id", help="with --episodes: the episode to run (default the first)")
     p.add_argument("--agent", help="wmnav (default), vlmnav, frontier, random")
     p.add_argument("--preset", help="WMNav preset a-g (a-f: the paper's Table 2 rows; g: f + frontier-aware read-back; default f)")
     p.add_argument("--detector", help="goal detector of every agent: vlm (default) or semantic (the sim's camera)")
     p.add_argument("--vlm", help="VLM backend: offline (default), openai, gemini")
-    p.add_argument("--vlm-config", type=Path, dest="vlm_config",
+    p.add_argument("--vlm-config", dest="vlm_config",
                    help="TOML file of the VLM backend's settings (see docs/vlm_backends.md)")
     p.add_argument("--executor", help="optimising (default) or naive")
-    p.add_argument("--sim", help="realistic (default), odometry_only, ideal")
+    p.add_argument("--sim", help="simulator preset: realistic (default), odometry_only, ideal")
     p.add_argument("--size", help="camera resolution WxH (default 640x480)")
     p.add_argument("--steps", type=int, dest="max_steps", help="decision steps (default 40)")
-    p.add_argument("--episode-seed", type=int, dest="episode_seed", help="seed of noise and choices (default 0)")
+    p.add_argument("--episode-seed", type=int, dest="seed", help="seed of noise and choices (default 0)")
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output directory (default runs/demo)")
 
 
-def resolve(args: argparse.Namespace) -> RunConfig:
-    cfg = RunConfig.load(args.config) if args.config else RunConfig()
-    for flag, field_ in (("house", "house"), ("seed", "house_seed"), ("rooms", "rooms"), ("goal", "goal"),
-                         ("agent", "agent"), ("preset", "preset"), ("detector", "detector"), ("vlm", "vlm"), ("executor", "executor"),
-                         ("sim", "sim"), ("max_steps", "max_steps"), ("episode_seed", "seed")):
-        v = getattr(args, flag)
-        if v is not None:
-            setattr(cfg, field_, v)
-    if args.vlm_config is not None:
-        cfg.vlm_config = str(Path(args.vlm_config).resolve())
-    if args.size:
-        try:
-            cfg.width, cfg.height = (int(a) for a in args.size.lower().split("x"))
-        except ValueError:
-            raise ConfigError(f"--size must be WxH, e.g. 320x240, got {args.size!r}") from None
-    cfg.validate()
-    return cfg
+FLAGS = ("house", "house_seed", "rooms", "goal", "episodes", "episode_id", "agent", "preset", "detector", "vlm",
+         "vlm_config", "executor", "sim", "max_steps", "seed")
+"""The flags that are overrides of the experiment config (experiment.config.FLAT names)."""
+
+
+def resolve(args: argparse.Namespace):
+    """The ExperimentConfig of --config (or the defaults) with the given flags applied."""
+    from wmnav_plan.experiment.config import ExperimentConfig, override
+
+    cfg = ExperimentConfig.load(args.config) if args.config else ExperimentConfig()
+    return override(cfg, **{k: getattr(args, k) for k in FLAGS}, **parse_size(args.size))
+
+
+def parse_size(size: str | None) -> dict[str, int]:
+    """{"width": W, "height": H} of a WxH flag ({} when not given)."""
+    from wmnav_plan.experiment.config import ConfigError
+
+    if not size:
+        return {}
+    try:
+        w, h = (int(a) for a in str(size).lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"--size must be WxH, e.g. 320x240, got {size!r}") from None
+    return {"width": w, "height": h}
 
 
 def run(args: argparse.Namespace) -> int:
-    from wmnav_sim.house.io import HouseError
-
+    from wmnav_plan.experiment.config import make_agent, make_vlm, needs_vlm
     from wmnav_plan.experiment.run_outputs import RunRecorder
-    from wmnav_plan.experiment.sim_setup import SetupError, make_episode, make_env
+    from wmnav_plan.experiment.sim_episode import run_sim_episode
+    from wmnav_plan.experiment.sim_setup import make_env, make_episode
+    from wmnav_plan.vlm.backends.factory import load_settings, usage_meter
 
-    try:
-        cfg = resolve(args)
-        spec = make_episode(cfg)
-    except (ConfigError, HouseError, SetupError) as e:
-        print(f"wmnav-plan run: {e}", file=sys.stderr)
-        return 2
+    cfg = resolve(args)
+    spec, seed = make_episode(cfg)
     out: Path = args.out
     if (out / "meta.json").exists():
-        print(f"wmnav-plan run: {out} already holds a run (meta.json); choose another --out", file=sys.stderr)
-        return 2
-    from wmnav_plan.vlm.backends.errors import BackendConfigError
-    from wmnav_plan.policy.presets import needs_vlm
-    from wmnav_plan.vlm.backends.factory import build_vlm, load_settings, usage_meter
-
-    vlm_config = Path(cfg.vlm_config) if cfg.vlm_config else None
-    try:
-        vlm = build_vlm(cfg.vlm, vlm_config) if needs_vlm(cfg.agent, cfg.detector) else None
-    except BackendConfigError as e:
-        print(f"wmnav-plan run: {e}", file=sys.stderr)
-        return 2
+        raise OutputError(f"{out} already holds a run (meta.json); choose another --out")
+    vlm = make_vlm(cfg, seed) if needs_vlm(cfg) else None
+    v = cfg.vlm
     try:
         out.mkdir(parents=True, exist_ok=True)
         cfg.save(out / "config.toml")
-        if vlm is not None and (cfg.vlm != "offline" or vlm_config):  # the resolved backend settings, no keys
-            (out / "vlm.toml").write_text(load_settings(vlm_config).to_toml(cfg.vlm))
+        if vlm is not None and (v.backend != "offline" or v.settings):  # the resolved backend settings, no keys
+            (out / "vlm.toml").write_text(load_settings(Path(v.settings) if v.settings else None).to_toml(v.backend))
     except OSError as e:
-        print(f"wmnav-plan run: cannot write to {out}: {e.strerror}", file=sys.stderr)
-        return 2
-    from wmnav_plan.policy.presets import build_agent
-
-    from wmnav_plan.experiment.sim_episode import run_sim_episode
-    from wmnav_plan.experiment.sim_setup import stack_config
-
-    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=cfg.seed, detector=cfg.detector)
+        raise OutputError.of(out, e) from None
+    agent = make_agent(cfg, vlm, seed)
     meter = usage_meter(vlm) if vlm is not None else None
-    print(f"{spec.house.id}: find a {spec.goal_category} with {cfg.agent}"
-          f"{' preset ' + cfg.preset if cfg.agent == 'wmnav' else ''} ({cfg.vlm} VLM, {cfg.executor} executor) "
+    a = cfg.agent
+    print(f"{spec.house.id}: find a {spec.goal_category} with {a.name}"
+          f"{' preset ' + a.preset if a.name == 'wmnav' else ''} ({v.backend} VLM, {cfg.stack.executor} executor) "
           f"-> {out}", flush=True)
     rec = RunRecorder(out, agent)
 
@@ -116,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         with make_env(cfg) as env:
-            result = run_sim_episode(spec, agent, env, stack_config(cfg), seed=cfg.seed, max_steps=cfg.max_steps,
+            result = run_sim_episode(spec, agent, env, cfg.stack, seed=seed, max_steps=cfg.episodes.max_steps,
                                      on_step=on_step, on_stack=rec.attach)
     finally:
         if hasattr(vlm, "close"):

@@ -43,7 +43,7 @@ from wmnav_plan.control.mpc import MPCConfig, MPCController, TimedReference
 from .drive import Driver, ExecutionOutcome, ExecutionReport, PolarAction, Stopwatch
 
 
-@dataclass
+@dataclass(frozen=True)
 class ExecutorConfig:
     """Settings of `OptimisingExecutor`."""
 
@@ -81,11 +81,11 @@ class OptimisingExecutor:
     def __init__(self, driver: Driver, occupancy: OccupancyMap, config: ExecutorConfig | None = None) -> None:
         self.driver = driver
         self.occupancy = occupancy
-        self.config = cfg = config or ExecutorConfig()
+        cfg = config or ExecutorConfig()
         spec = driver.robot.spec
         lim = dict(v_max=spec.v_max, omega_max=spec.omega_max, accel_max=spec.accel_max, alpha_max=spec.alpha_max)
-        cfg.trajopt = _with(cfg.trajopt, **lim)
-        cfg.mpc = _with(cfg.mpc, dt=spec.control_dt, **lim)
+        # the limits come from the robot's spec (a copy: the given config is not changed)
+        self.config = cfg = _with(cfg, trajopt=_with(cfg.trajopt, **lim), mpc=_with(cfg.mpc, dt=spec.control_dt, **lim))
         self.planner = OMPLPlanner(cfg.planner)
         self.trajopt = TrajectoryOptimizer(cfg.trajopt)
         self.mpc = MPCController(cfg.mpc)

@@ -15,7 +15,7 @@ from wmnav_plan.interfaces import VelocityCommand, wrap_angle
 from .drive import Driver, ExecutionOutcome, ExecutionReport, PolarAction
 
 
-@dataclass
+@dataclass(frozen=True)
 class NaiveConfig:
     """Settings of `NaiveExecutor`."""
 

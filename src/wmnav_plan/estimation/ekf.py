@@ -30,7 +30,7 @@ CHI2_3DOF_P99 = 11.345
 """Chi-square quantile for 3 degrees of freedom at p = 0.99."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class EKFConfig:
     initial_std_xy: float = 0.10
     """Default std of x and y at reset when none is given, metres."""

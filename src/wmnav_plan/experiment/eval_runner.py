@@ -24,68 +24,27 @@ import os
 import signal
 import threading
 import time
-import zlib
 from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor
 from concurrent.futures import wait as wait_futures
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from multiprocessing.connection import wait
-from pathlib import Path
 from typing import Any
 
+from .config import ExperimentConfig, make_agent, make_vlm, needs_vlm
 from .sim_episode import FailureCause
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class EvalConfig:
-    """The resolved configuration of an eval (saved as the eval's config.toml)."""
-
-    episodes: str = ""
-    """The episodes file (Habitat json.gz), absolute path."""
-    agent: str = "wmnav"
-    """"wmnav", "vlmnav", "frontier" or "random"."""
-    preset: str = "f"
-    """WMNav preset (paper Table 2 rows a-f)."""
-    vlm: str = "offline"
-    """VLM backend name."""
-    vlm_config: str = ""
-    """Backend configuration file for the VLM factory ("" = none)."""
-    executor: str = "optimising"
-    """"optimising" (OMPL -> CasADi -> MPC) or "naive"."""
-    sim: str = "realistic"
-    """Simulator preset: "realistic", "odometry_only" or "ideal"."""
-    width: int = 320
-    """Camera width, pixels."""
-    height: int = 240
-    """Camera height, pixels."""
-    max_steps: int = 40
-    """Decision steps per episode."""
-    categories: list[str] = field(default_factory=list)
-    """Only episodes of these goal categories ([] = all)."""
-    limit: int = 0
-    """At most this many episodes, in file order after the category filter (0 = all)."""
-    detector: str = "vlm"
-    """The goal detector every agent uses (policy.presets.DETECTORS): "vlm" or "semantic"."""
-    hallucination: float = 0.0
-    """Offline VLM only: its false-detection rate (OfflineVLMConfig.false_detection_prob),
-    per judgement of a view without the goal; 0 = the clean VLM."""
 
 
 class WorkerCrashed(RuntimeError):
     """A worker process died while running an episode."""
 
 
-def episode_seed(episode_id: str) -> int:
-    """The seed of an episode: a function of its episode_id only (never of the worker)."""
-    return zlib.crc32(str(episode_id).encode("utf-8")) & 0x7FFFFFFF or 1
-
-
 @dataclass
 class EpisodeJob:
-    config: EvalConfig
+    config: ExperimentConfig
     episode: Any
     """A wmnav_sim.episodes.Episode."""
     house: Any
@@ -93,34 +52,6 @@ class EpisodeJob:
     tag: str = ""
     """The caller's label of the job, copied into its row as "job" when not empty (a run
     mixing configurations tells its rows apart by it)."""
-
-
-def make_vlm(name: str, config_path: str = "", hallucination: float = 0.0, seed: int = 0):
-    """A fresh VLM backend: the factory of vlm.backends when it is installed, else the
-    offline VLM (the only backend without it). `hallucination` > 0 (offline VLM only) is its
-    false-detection rate, its noise seeded with `seed`. Raises ValueError for an unknown
-    name, or for hallucination with another backend."""
-    if hallucination:
-        if name != "offline" or config_path:
-            raise ValueError("a hallucination rate needs the offline VLM without --vlm-config")
-        from wmnav_plan.vlm.offline import OfflineVLM, OfflineVLMConfig
-
-        return OfflineVLM(OfflineVLMConfig(false_detection_prob=hallucination, seed=seed))
-    try:
-        from wmnav_plan.vlm.backends.factory import build_vlm
-    except ModuleNotFoundError as e:
-        if e.name not in ("wmnav_plan.vlm.backends", "wmnav_plan.vlm.backends.factory"):
-            raise
-        build_vlm = None
-    if build_vlm is not None:
-        return build_vlm(name, Path(config_path) if config_path else None)
-    if name != "offline":
-        raise ValueError(f"unknown VLM {name!r}; available: offline")
-    if config_path:
-        raise ValueError("--vlm-config needs the VLM backends (wmnav_plan.vlm.backends.factory)")
-    from wmnav_plan.vlm.offline import OfflineVLM
-
-    return OfflineVLM()
 
 
 # -- one episode, in whatever process runs it -------------------------------------------------
@@ -133,22 +64,19 @@ _SLOT = threading.local()
 """`k`: the episode slot of a thread of `_episode_pool` (absent: no slot, the default renderer)."""
 
 
-def _env_for(cfg: EvalConfig):
-    from wmnav_plan.interfaces import CameraSpec
-    from wmnav_sim.env import SIM_PRESETS, SimEnv
+def _env_for(cfg: ExperimentConfig):
+    from .sim_setup import make_env
 
     slot = getattr(_SLOT, "k", None)
-    renderer = SIM_PRESETS[cfg.sim].renderer if slot is None else "tiny"
-    key = (cfg.sim, cfg.width, cfg.height, renderer)
+    sim = cfg.simulator if slot is None else replace(cfg.simulator, renderer="tiny")
     with _ENVS_LOCK:
         held = _ENVS.get(slot)
-        if held is not None and held[0] == key:
+        if held is not None and held[0] == sim:
             return held[1]
         if held is not None:
             held[1].close()
-        env = SimEnv(replace(SIM_PRESETS[cfg.sim], camera=CameraSpec(width=cfg.width, height=cfg.height),
-                             renderer=renderer))
-        _ENVS[slot] = (key, env)
+        env = make_env(replace(cfg, simulator=sim))
+        _ENVS[slot] = (sim, env)
         return env
 
 
@@ -167,21 +95,18 @@ def run_job(job: EpisodeJob, cancel: threading.Event | None = None) -> dict[str,
     """Run one episode and return its episodes.jsonl row. An episode that cannot start
     (e.g. its start puts the robot in collision) is a failed row with "error" set. With
     `cancel` set, the episode ends after its current step (an error row nobody stores)."""
-    from wmnav_plan.policy.presets import build_agent, needs_vlm
-    from wmnav_plan.policy.stack import StackConfig
-
-    from .sim_episode import EpisodeSpec, run_sim_episode
+    from .sim_episode import run_sim_episode
+    from .sim_setup import episode_seed, spec_of
 
     cfg, ep = job.config, job.episode
     seed = episode_seed(ep.episode_id)
     t0 = time.perf_counter()
-    vlm = make_vlm(cfg.vlm, cfg.vlm_config, cfg.hallucination, seed) if needs_vlm(cfg.agent, cfg.detector) else None
-    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=seed, detector=cfg.detector)
-    spec = EpisodeSpec(job.house, tuple(ep.start), ep.object_category, ep.episode_id, ep.scene_id,
-                       ep.geodesic_distance)
+    vlm = make_vlm(cfg, seed) if needs_vlm(cfg) else None
+    agent = make_agent(cfg, vlm, seed)
     try:
-        res = run_sim_episode(spec, agent, _env_for(cfg), StackConfig(executor=cfg.executor), seed=seed,
-                              max_steps=cfg.max_steps, on_step=None if cancel is None else _cancelled_by(cancel))
+        res = run_sim_episode(spec_of(ep, job.house), agent, _env_for(cfg), cfg.stack, seed=seed,
+                              max_steps=cfg.episodes.max_steps,
+                              on_step=None if cancel is None else _cancelled_by(cancel))
     except Exception as e:  # noqa: BLE001 - one broken episode must not end the eval
         log.warning("episode %s could not run: %s: %s", ep.episode_id, type(e).__name__, e)
         return _error_row(ep, seed, f"{type(e).__name__}: {e}", time.perf_counter() - t0)

@@ -1,7 +1,7 @@
 """The files of an eval directory and how they are written so that nothing is lost or
 duplicated when a run is killed.
 
-- config.toml: the resolved EvalConfig (written first; --resume checks it).
+- config.toml: the whole experiment config (experiment.config; written first, --resume checks it).
 - episodes.jsonl: one JSON line per finished episode, appended with a single write +
   flush + fsync, so a kill leaves at most one partial last line; reading ignores a
   trailing line without its newline (and a resumed run cuts it off before appending).

@@ -32,7 +32,7 @@ from wmnav_plan.interfaces import CameraSpec, CameraView
 from wmnav_plan.perception.depth import camera_rotation, pixel_rays
 
 
-@dataclass
+@dataclass(frozen=True)
 class NavigabilityConfig:
     floor_tolerance: float = 0.2
     """Points with |height| <= this are floor, metres (VLMnav: 0.2)."""

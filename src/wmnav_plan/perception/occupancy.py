@@ -47,7 +47,7 @@ log = logging.getLogger(__name__)
 UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 
 
-@dataclass
+@dataclass(frozen=True)
 class OccupancyConfig:
     resolution: float = 0.05
     """Cell side, metres."""

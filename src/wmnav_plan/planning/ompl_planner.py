@@ -49,7 +49,7 @@ _LOG_LEVELS = {"debug": ou.LOG_DEBUG, "info": ou.LOG_INFO, "warn": ou.LOG_WARN, 
                "none": ou.LOG_NONE}
 
 
-@dataclass
+@dataclass(frozen=True)
 class PlannerConfig:
     """Settings of `OMPLPlanner`."""
 

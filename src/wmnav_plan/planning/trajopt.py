@@ -119,7 +119,7 @@ def time_parametrize(path: np.ndarray, yaw0: float, v0: float, v_max: float, ome
     return ts, xy, yaw
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrajOptConfig:
     """Settings of `TrajectoryOptimizer` (limits default to `RobotSpec`'s)."""
 

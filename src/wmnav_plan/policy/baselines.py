@@ -145,7 +145,7 @@ class _Base:
             self.goals.add(chosen.endpoint(pose), self.k, seen_from=(pose.x, pose.y))
 
 
-@dataclass
+@dataclass(frozen=True)
 class RandomConfig:
     seed: int = 0
     """Seed of the agent's own choices."""
@@ -193,7 +193,7 @@ class RandomAgent(_Base):
         return self._execute(rec, action)
 
 
-@dataclass
+@dataclass(frozen=True)
 class FrontierConfig:
     max_step: float = ProposerConfig.max_length
     """Longest move towards a frontier per decision, metres (the same cap as every agent's
@@ -235,7 +235,7 @@ class FrontierAgent(_Base):
         return self._execute(rec, action)
 
 
-@dataclass
+@dataclass(frozen=True)
 class VLMnavConfig:
     proposer: ProposerConfig = field(default_factory=ProposerConfig)
     navigability: NavigabilityConfig = field(default_factory=NavigabilityConfig)

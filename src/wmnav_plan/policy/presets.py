@@ -17,6 +17,7 @@ this project's additions beyond the paper (see WMNavConfig's fields marked "beyo
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 
 from wmnav_plan.interfaces import VLM
@@ -53,15 +54,17 @@ def needs_vlm(agent: str, detector: str = "vlm") -> bool:
 
 
 def wmnav_config(preset: str = "f") -> WMNavConfig:
+    """A deep copy of the preset's (frozen) config: nothing is shared with WMNAV_PRESETS."""
     if preset not in WMNAV_PRESETS:
         raise ValueError(f"unknown preset {preset!r}; known: {', '.join(WMNAV_PRESETS)}")
-    return replace(WMNAV_PRESETS[preset])
+    return copy.deepcopy(WMNAV_PRESETS[preset])
 
 
-def build_agent(agent: str, vlm: VLM | None, preset: str = "f", seed: int = 0, detector: str = "vlm"):
-    """An agent by name: "wmnav" (with a preset), "vlmnav", "frontier" or "random", with the
-    goal detector shared by every agent of a comparison (DETECTORS). Agents that call a VLM
-    (needs_vlm) get a VLMClient around `vlm`."""
+def build_agent(agent: str, vlm: VLM | None, preset: str = "f", seed: int = 0, detector: str = "vlm",
+                wmnav: WMNavConfig | None = None):
+    """An agent by name: "wmnav" (with a preset, or the given `wmnav` config), "vlmnav",
+    "frontier" or "random", with the goal detector shared by every agent of a comparison
+    (DETECTORS). Agents that call a VLM (needs_vlm) get a VLMClient around `vlm`."""
     from wmnav_plan.vlm.client import VLMClient
 
     if detector not in DETECTORS:
@@ -70,7 +73,7 @@ def build_agent(agent: str, vlm: VLM | None, preset: str = "f", seed: int = 0, d
         raise ValueError(f"the {agent} agent with the {detector} detector needs a VLM")
     client = VLMClient(vlm) if vlm is not None else None
     if agent == "wmnav":
-        return WMNavAgent(replace(wmnav_config(preset), detector=detector), client)
+        return WMNavAgent(replace(wmnav if wmnav is not None else wmnav_config(preset), detector=detector), client)
     if agent == "vlmnav":
         from .baselines import VLMnavAgent, VLMnavConfig
 

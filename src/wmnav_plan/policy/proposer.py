@@ -38,7 +38,7 @@ from wmnav_plan.perception.occupancy import OccupancyMap
 from .markers import MarkerStyle, turn_around_pixel
 
 
-@dataclass
+@dataclass(frozen=True)
 class ProposerConfig:
     n_rays: int = 60
     """Rays per view (WMNav)."""

@@ -22,7 +22,7 @@ from wmnav_plan.perception.occupancy import OccupancyConfig, OccupancyMap
 EXECUTORS = ("optimising", "naive")
 
 
-@dataclass
+@dataclass(frozen=True)
 class StackConfig:
     """How the robot side is built (see module docstring)."""
 

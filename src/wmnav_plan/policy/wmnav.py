@@ -51,7 +51,7 @@ DETECTORS = ("vlm", "semantic")
 """Goal detectors (policy.detect): the VLM's own reading, or the simulator's semantic camera."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class WMNavConfig:
     """The WMNav agent and its ablations (paper Table 2 rows are presets in policy.presets)."""
 

@@ -55,7 +55,7 @@ from wmnav_plan.perception.navigability import Navigability
 log = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True)
 class CVMConfig:
     resolution: float = 0.05
     """Cell side, metres (WMNav: 0.01; see the module doc for why coarser)."""

@@ -6,10 +6,11 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-import tomllib
 import typing
 from pathlib import Path
 from typing import Any, TypeVar
+
+from wmnav_plan import files
 
 from .errors import BackendConfigError
 
@@ -26,14 +27,7 @@ _KEY_LIKE = re.compile(r"^(sk-|AIza|hf_|gsk_)")
 
 def read_toml(path: Path) -> dict[str, Any]:
     """The TOML file's tables. Raises BackendConfigError when it cannot be read or parsed."""
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise BackendConfigError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise BackendConfigError(f"{path}: cannot read ({type(e).__name__})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise BackendConfigError(f"{path}: not valid TOML ({e})") from None
+    data = files.read_toml(path, BackendConfigError)
     reject_secrets(data, str(path))
     return data
 
