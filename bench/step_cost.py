@@ -164,24 +164,20 @@ def _import_everything() -> None:
 def run_scenario(house: str, size: str, steps: int, profile: Path | None) -> dict:
     """One episode in this process; per-step timings."""
     _import_everything()
-    from wmnav_plan.experiment.run_config import RunConfig
+    from wmnav_plan.experiment.config import ExperimentConfig, make_agent, make_vlm, override
     from wmnav_plan.experiment.run_outputs import RunRecorder
     from wmnav_plan.experiment.sim_episode import run_sim_episode
-    from wmnav_plan.experiment.sim_setup import make_env, make_episode, stack_config
-    from wmnav_plan.policy.presets import build_agent
-    from wmnav_plan.vlm.backends.factory import build_vlm
+    from wmnav_plan.experiment.sim_setup import make_env, make_episode
 
     timer = StageTimer()
     hooks = install_hooks(timer)
-    cfg = RunConfig(max_steps=steps)
-    if house.startswith("gen"):
-        cfg.house_seed = int(house[3:] or 0)
-    else:
-        cfg.house = str(SHARED_HOUSES / f"{house}.json")
-    cfg.width, cfg.height = (int(a) for a in size.split("x"))
-    spec = make_episode(cfg)
-    vlm = build_vlm(cfg.vlm, None)
-    agent = build_agent(cfg.agent, vlm, cfg.preset, seed=cfg.seed)
+    width, height = (int(a) for a in size.split("x"))
+    where = {"house_seed": int(house[3:] or 0)} if house.startswith("gen") else \
+        {"house": str(SHARED_HOUSES / f"{house}.json")}
+    cfg = override(ExperimentConfig(), max_steps=steps, width=width, height=height, **where)
+    spec, seed = make_episode(cfg)
+    vlm = make_vlm(cfg, seed)
+    agent = make_agent(cfg, vlm, seed)
     steps_out: list[dict] = []
     t_step = [0.0]
     orig_step = agent.step
@@ -222,7 +218,7 @@ def run_scenario(house: str, size: str, steps: int, profile: Path | None) -> dic
         with make_env(cfg) as env:
             if prof is not None:
                 prof.enable()
-            result = run_sim_episode(spec, agent, env, stack_config(cfg), seed=cfg.seed, max_steps=cfg.max_steps,
+            result = run_sim_episode(spec, agent, env, cfg.stack, seed=seed, max_steps=cfg.episodes.max_steps,
                                      on_step=on_step, on_stack=rec.attach)
             if prof is not None:
                 prof.disable()

@@ -10,14 +10,14 @@ import os
 
 import pytest
 
-from wmnav_plan.experiment.eval_runner import (
-    ROW_KEYS, EpisodeJob, EvalConfig, WorkerCrashed, episode_seed, run_job, run_local, run_serial,
-)
+from wmnav_plan.experiment.config import ExperimentConfig, override
+from wmnav_plan.experiment.eval_runner import ROW_KEYS, EpisodeJob, WorkerCrashed, run_job, run_local, run_serial
+from wmnav_plan.experiment.sim_setup import episode_seed
 from wmnav_plan.eval.aggregate import aggregate
 from wmnav_sim.episodes.model import Episode
 from wmnav_sim.house.generator import GeneratorConfig, generate_house
 
-CFG = EvalConfig(agent="random", width=96, height=72, max_steps=2)
+CFG = override(ExperimentConfig(), agent="random", width=96, height=72, max_steps=2)
 """A VLM-free agent and a tiny camera: the error paths need no real episode."""
 
 
@@ -63,8 +63,9 @@ def test_a_worker_returns_the_error_row_and_goes_on(house):
 
 def test_an_exception_in_a_worker_stops_the_eval_with_its_message(house):
     job = outside_start_job(house)
-    job = EpisodeJob(EvalConfig(agent="wmnav", vlm="no-such-vlm"), job.episode, None)  # raises before the try
-    with pytest.raises(RuntimeError, match=r"episode 7: \w+Error: unknown VLM.*no-such-vlm"):
+    cfg = override(ExperimentConfig(), vlm="openai", vlm_config="/no/such/vlm.toml")
+    job = EpisodeJob(cfg, job.episode, None)  # raises before the try
+    with pytest.raises(RuntimeError, match=r"episode 7: \w+Error: .*vlm.toml: no such file"):
         list(run_local([job], workers=1))
     assert not [p for p in mp.active_children() if p.is_alive()]
 

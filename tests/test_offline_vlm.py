@@ -103,7 +103,7 @@ def image(sem: np.ndarray, markers: tuple[Marker, ...] = ()) -> VLMImage:
 def prompt(task: str, goal: str = "bed", **fields) -> str:
     """A rendered template of the task (wmnav_plan.vlm.prompts), the text a VLM receives."""
     name = {"predict": "predict", "plan": "plan"}.get(task, task)
-    defaults = {"predict": {"memory_text": ""}, "plan": {"explanation": "", "previous_subtask": ""},
+    defaults = {"predict": {}, "plan": {"explanation": "", "previous_subtask": ""},
                 "explore_action": {"subtask": "", "n_markers": 0}, "goal_action": {"n_markers": 0},
                 "stop": {"subtask": ""}, "predict_text_image": {"history": "", "map_span": "12"}}[fields.pop("template", name)]
     return render(fields.pop("name", name), goal=goal, **{**defaults, **fields})

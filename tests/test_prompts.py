@@ -30,7 +30,7 @@ from wmnav_plan.vlm.prompts import (
 
 ROOT = Path(__file__).resolve().parents[1]
 FIELDS = {
-    "predict": {"goal", "memory_text"},
+    "predict": {"goal"},
     "predict_text_image": {"goal", "history", "map_span"},
     "plan_first": {"goal", "explanation"},
     "plan": {"goal", "previous_subtask", "explanation"},
@@ -42,7 +42,7 @@ LAYOUT = "Layout: 2x3 mosaic, angles 30 90 150 210 270 330 (row-major)"
 
 
 def _sample(name: str, goal: str = "tv_monitor", n_markers: int = 4) -> dict:
-    values = {"goal": goal, "memory_text": "The robot has already looked into the kitchen.",
+    values = {"goal": goal,
               "history": "Step 1: chose 90 (score 7): an open doorway.", "explanation": "An open doorway.",
               "previous_subtask": "go down the hallway", "subtask": "go through the doorway",
               "n_markers": n_markers, "map_span": "12"}
@@ -109,7 +109,7 @@ def test_predict_prompts_describe_the_rubric():
 
 
 def test_empty_paragraph_fields_leave_no_gap():
-    text = render("predict", goal="sofa", memory_text="")
+    text = render("predict", goal="sofa")
     assert "\n\n\n" not in text
     hist = render("predict_text_image", goal="sofa", history="", map_span="12").splitlines()
     k = next(i for i, line in enumerate(hist) if "earlier steps" in line)
@@ -129,10 +129,10 @@ def test_goal_given_by_plain_name_or_key():
 
 
 def test_missing_and_unexpected_fields_raise_naming_them():
-    with pytest.raises(ValueError, match=r"missing \['memory_text'\]"):
-        render("predict", goal="bed")
+    with pytest.raises(ValueError, match=r"missing \['explanation', 'previous_subtask'\]"):
+        render("plan", goal="bed")
     with pytest.raises(ValueError, match=r"unexpected \['goal_category', 'subtask'\]"):
-        render("predict", goal="bed", memory_text="", subtask="x", goal_category="bed")
+        render("predict", goal="bed", subtask="x", goal_category="bed")
     with pytest.raises(ValueError, match=r"missing \['goal', 'subtask'\]"):
         render("stop")
 

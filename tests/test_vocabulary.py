@@ -30,7 +30,7 @@ def test_templates_take_the_panorama_angles_as_fields():
         instructions = re.sub(r"\{\{.*?\}\}", "", text, flags=re.S)
         assert not re.search(r"\b30\b[ ,]+90\b", instructions), name
         assert "angles" not in template_fields(name)
-    text = render("predict", goal="bed", memory_text="")
+    text = render("predict", goal="bed")
     assert "Layout: 2x3 mosaic, angles 30 90 150 210 270 330 (row-major)" in text
     assert "Top row: 30, 90, 150; bottom row: 210, 270, 330." in text
     assert "(the robot faces between 330 and 30)" in text

@@ -88,18 +88,6 @@ def t_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float
     return m - half, m + half
 
 
-def bootstrap_interval(values: Sequence[float], confidence: float = 0.95, resamples: int = 2000,
-                       seed: int = 0) -> tuple[float, float] | None:
-    """Percentile bootstrap interval of a mean (seeded, so repeatable; None for no values)."""
-    x = np.asarray(values, dtype=float)
-    if len(x) == 0:
-        return None
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, len(x), size=(resamples, len(x)))].mean(axis=1)
-    a = (1 - confidence) / 2
-    return float(np.quantile(means, a)), float(np.quantile(means, 1 - a))
-
-
 def rate(flags: Sequence[bool]) -> dict[str, Any]:
     """{"mean", "ci95" (Wilson), "n"} of booleans."""
     k, n = int(sum(bool(f) for f in flags)), len(flags)

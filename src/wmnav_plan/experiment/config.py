@@ -289,11 +289,6 @@ def wmnav_config(cfg: ExperimentConfig) -> WMNavConfig:
     return _build(WMNavConfig, cfg.agent.overrides, base, "agent.overrides", "config")
 
 
-def sim_config(cfg: ExperimentConfig) -> SimConfig:
-    """The simulator's config (camera and robot from their sections)."""
-    return cfg.simulator
-
-
 # -- command-line overrides ------------------------------------------------------------------
 FLAT: dict[str, str] = {
     "house": "episodes.house", "house_seed": "episodes.house_seed", "rooms": "episodes.rooms",

@@ -275,7 +275,7 @@ class WMNavAgent:
             pred = self.vlm.ask(rec, "predict", "predict_text_image", images, goal=self.goal, history=history,
                                 map_span=f"{cfg.trajectory_map.span_m:g}")
         else:
-            pred = self.vlm.ask(rec, "predict", "predict", images, goal=self.goal, memory_text="")
+            pred = self.vlm.ask(rec, "predict", "predict", images, goal=self.goal)
         angles = sorted(pred.scores)
         scores = [float(pred.scores[a]) for a in angles]
         explanations = [pred.explanations.get(a, "") for a in angles]
