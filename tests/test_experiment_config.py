@@ -21,7 +21,7 @@ from wmnav_plan.experiment.eval_store import read_rows
 VALID = {
     "agent.name": "vlmnav", "agent.preset": "a", "agent.detector": "semantic", "vlm.backend": "gemini",
     "stack.executor": "naive", "episodes.goal": "bed", "episodes.categories": ("bed", "sofa"),
-    "simulator.renderer": "egl", "agent.overrides": {"d_thres": 1.5, "memory": "none"},
+    "simulator.renderer": "egl", "agent.overrides": {"fallback_move": 0.3, "memory": "none", "cvm": {"ray_width": 0.5}},
     "stack.execution.planner.planner": "rrtstar", "stack.execution.planner.ompl_log_level": "error",
     "stack.execution.mpc.solver": "ipopt", "stack.execution.mpc.backend": "c",
     "stack.execution.mpc.velocity_state": "command",
@@ -110,7 +110,7 @@ def test_unknown_and_derived_keys_and_wrong_types_are_named(tmp_path):
         ("[stack.execution.mpc]\nv_max = 2.0\n", "derived from robot.v_max"),
         ("[episodes]\nmax_steps = 'many'\n", "episodes.max_steps must be a int"),
         ("[agent]\npreset = 'zz'\n", "agent.preset must be one of"),
-        ("[agent.overrides]\nd_thresh = 1.0\n", "unknown key 'agent.overrides.d_thresh'"),
+        ("[agent.overrides]\nfallback = 1.0\n", "unknown key 'agent.overrides.fallback'"),
         ("[run]\nagent = 'wmnav'\n", "unknown key 'run'"),
     ]:
         p = tmp_path / "c.toml"
@@ -137,8 +137,8 @@ def test_flags_are_overrides_and_presets_take_overrides():
     assert cfg.simulator.pose_fix.rate_hz == 0.0  # the ideal simulator: no pose fixes
     with pytest.raises(ConfigError, match="unknown setting 'colour'"):
         override(cfg, colour="red")
-    tuned = from_plain({"agent": {"preset": "d", "overrides": {"d_thres": 0.8}}})
-    assert wmnav_config(tuned).d_thres == 0.8 and wmnav_config(tuned).memory == "cvm"
+    tuned = from_plain({"agent": {"preset": "d", "overrides": {"fallback_move": 0.3}}})
+    assert wmnav_config(tuned).fallback_move == 0.3 and wmnav_config(tuned).memory == "cvm"
 
 
 def test_plan_side_configs_are_frozen_and_not_shared_with_the_presets():

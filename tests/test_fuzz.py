@@ -5,7 +5,7 @@
   branch ("reader failed", which would hide a bug);
 - the house loaders (ours and ProcTHOR): a HouseError with a message, or a valid house;
 - the episodes reader: an EpisodeError, or a dataset whose episodes all have their goals;
-- the run config loader: a ConfigError, or a validated RunConfig.
+- the experiment config loader: a ConfigError, or a validated ExperimentConfig.
 
 Inputs are valid documents with random mutations (a value replaced by any JSON value, a key
 dropped or added, a list cut), plus arbitrary text. `derandomize=True`: CI runs the same cases.
@@ -23,7 +23,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from wmnav_plan.experiment.run_config import ConfigError, RunConfig
+from wmnav_plan.experiment.config import ConfigError, ExperimentConfig
 from wmnav_plan.vlm.parsing import ANGLES, FALLBACK_MOVE, ActionParse, ParseStats, PlanParse, PredictParse, StopParse, parse_reply
 from wmnav_sim.episodes.generate import EpisodeConfig, generate_episodes
 from wmnav_sim.episodes.habitat_format import dataset_from_dict, dataset_to_dict, load_dataset
@@ -276,9 +276,9 @@ def test_load_dataset_from_any_bytes(tmp_path_factory, raw):
         assert str(e).strip()
 
 
-# -- run config loader ------------------------------------------------------------------------
-RUN_TOML = RunConfig().to_toml()
-TOML_WORDS = st.sampled_from(["[run]", "[wmnav]", "[[run]]", "agent", "preset", "=", '"wmnav"', '"f"', "width",
+# -- experiment config loader --------------------------------------------------------------------
+RUN_TOML = ExperimentConfig().to_toml()
+TOML_WORDS = st.sampled_from(["[run]", "[agent]", "[[agent]]", "[agent.overrides]", "[episodes]", "name", "agent", "preset", "=", '"wmnav"', '"f"', "width",
                               "320", "-1", "true", "1e9", "max_steps", "house", '"procthor:h0000"', "\n", "#", "'",
                               "rooms", "13", "[", "]", "{", "}", ".", "seed", "nan", "inf"])
 
@@ -292,7 +292,7 @@ def test_run_config_loader(tmp_path_factory, text):
     path = tmp_path_factory.mktemp("cfg") / "config.toml"
     path.write_text(text)
     try:
-        cfg = RunConfig.load(Path(path))
+        cfg = ExperimentConfig.load(Path(path))
     except ConfigError as e:
         assert str(e).strip()
         return

@@ -381,9 +381,5 @@ def make_agent(cfg: ExperimentConfig, vlm, seed: int = 0):
     """A fresh agent of the config (the WMNav agent with its preset and overrides)."""
     from wmnav_plan.policy.presets import build_agent
 
-    kw: dict[str, Any] = {"seed": seed}
-    if detector_supported():  # the shared goal detector (policy.presets.DETECTORS)
-        kw["detector"] = cfg.agent.detector
-    if cfg.agent.name == "wmnav":
-        kw["wmnav"] = wmnav_config(cfg)
-    return build_agent(cfg.agent.name, vlm, cfg.agent.preset, **kw)
+    return build_agent(cfg.agent.name, vlm, cfg.agent.preset, seed=seed, detector=cfg.agent.detector,
+                       wmnav=wmnav_config(cfg) if cfg.agent.name == "wmnav" else None)

@@ -126,8 +126,7 @@ class _Base:
     def _vlm_detect(self, rec: StepRecord, pano, pose, facing: int | None) -> None:
         """PredictVLM on the mosaic; GoalVLM on the view facing a near target (`facing`), else
         on the first view PredictVLM scores 10."""
-        pred = self.vlm.ask(rec, "predict", "predict", [mosaic_image(pano, MOSAIC_WIDTH)], goal=self.goal,
-                            memory_text="")
+        pred = self.vlm.ask(rec, "predict", "predict", [mosaic_image(pano, MOSAIC_WIDTH)], goal=self.goal)
         angles = sorted(pred.scores)
         scores = [float(pred.scores[a]) for a in angles]
         rec.scores = scores
