@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import replace
+from dataclasses import FrozenInstanceError, replace
 
 import numpy as np
 import pytest
@@ -42,8 +42,9 @@ def test_presets_are_the_papers_table_2_rows():
 
 def test_preset_configs_are_independent_copies():
     a = wmnav_config("f")
-    a.cvm = replace(a.cvm, effective_range=1.0)
-    assert WMNAV_PRESETS["f"].cvm.effective_range == 3.0
+    with pytest.raises(FrozenInstanceError):  # configs are frozen: a change is a replace()
+        a.cvm = replace(a.cvm, effective_range=1.0)
+    assert a == WMNAV_PRESETS["f"] and a.cvm is not WMNAV_PRESETS["f"].cvm
 
 
 # -- a scripted VLM and a stack without a simulator ------------------------------------------
