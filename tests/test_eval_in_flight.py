@@ -14,6 +14,8 @@ from wmnav_sim.episodes.model import Episode
 from wmnav_sim.house.generator import GeneratorConfig, generate_house
 
 CFG = override(ExperimentConfig(), agent="random", width=96, height=72, max_steps=3)
+CFG = replace(CFG, simulator=replace(CFG.simulator, renderer="tiny"))
+"""Threads render with TinyRenderer: so does the one-at-a-time reference."""
 SAME = ("episode_id", "success", "spl", "steps", "path_length", "distance_to_goal", "collisions", "sim_time_s",
         "stopped", "failure_cause")
 
@@ -31,11 +33,7 @@ def _rows(rows) -> list[tuple]:
     return sorted(tuple(r[k] for k in SAME) for r in rows)
 
 
-def test_episodes_in_flight_give_the_rows_of_one_at_a_time(jobs, monkeypatch):
-    # threads render with TinyRenderer: so does the serial reference here
-    from wmnav_sim.env import SIM_PRESETS
-
-    monkeypatch.setitem(SIM_PRESETS, CFG.sim, replace(SIM_PRESETS[CFG.sim], renderer="tiny"))
+def test_episodes_in_flight_give_the_rows_of_one_at_a_time(jobs):
     one = list(run_serial(jobs))
     assert all(not r["error"] for r in one) and sum(r["steps"] for r in one) >= 3
     assert _rows(run_serial(jobs, in_flight=3)) == _rows(one)
