@@ -367,16 +367,6 @@ def needs_vlm(cfg: ExperimentConfig) -> bool:
     return agent_needs_vlm(cfg.agent.name, cfg.agent.detector)
 
 
-def detector_supported() -> bool:
-    """Whether policy.presets.build_agent takes the shared `detector` setting (without it,
-    the baselines keep their own semantic detector whatever agent.detector says)."""
-    import inspect
-
-    from wmnav_plan.policy.presets import build_agent
-
-    return "detector" in inspect.signature(build_agent).parameters
-
-
 def make_agent(cfg: ExperimentConfig, vlm, seed: int = 0):
     """A fresh agent of the config (the WMNav agent with its preset and overrides)."""
     from wmnav_plan.policy.presets import build_agent
