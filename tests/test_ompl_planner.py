@@ -89,6 +89,15 @@ def test_grid_search_matches_hand_optimum() -> None:
     assert_collision_free(g, res.path)
 
 
+def test_grid_search_straight_line_of_sight() -> None:
+    g = two_rooms()
+    res = shortest_path(g, (1.0, 1.0), (3.0, 1.6))
+    assert res.found and np.allclose(res.path, [(1.0, 1.0), (3.0, 1.6)])
+    assert res.length == res.raw_length == pytest.approx(math.hypot(2.0, 0.6))
+    with pytest.raises(ValueError, match="goal"):
+        shortest_path(g, (1.0, 1.0), (2.1, 2.2))
+
+
 def test_grid_search_unreachable() -> None:
     assert math.isinf(shortest_path_length(walled_goal_map(), START, (8.0, 2.0)))
     with pytest.raises(ValueError, match="free cell"):
