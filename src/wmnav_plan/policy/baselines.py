@@ -32,7 +32,7 @@ from wmnav_plan.vlm.parsing import FALLBACK_MOVE
 from .detect import DetectorConfig, semantic_views, vlm_locate
 from .frontier import nearest_frontier
 from .markers import draw_markers
-from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, in_success_region
+from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, facing_view, in_success_region
 from .proposer import ActionProposer, ProposerConfig
 from .records import StepRecord, StopReason, summarise_execution
 from .stack import NavStack
@@ -79,8 +79,7 @@ class _Base:
     def _execute(self, rec: StepRecord, action: PolarAction) -> StepRecord:
         t = time.perf_counter()
         rec.action = (action.r, action.theta)
-        rec.goal_clusters = [{"id": c.id, "point": list(c.point), "sightings": len(c.points)}
-                             for c in self.goals.clusters]
+        rec.goal_clusters = self.goals.summary()
         rec.execution = summarise_execution(self.stack.execute(action))
         rec.timing["execute"] = time.perf_counter() - t
         return rec
@@ -97,8 +96,7 @@ class _Base:
         target = self.goals.target
         facing = None
         if target is not None and math.hypot(target.point[0] - pose.x, target.point[1] - pose.y) <= gcfg.verify_distance:
-            bearing = math.atan2(target.point[1] - pose.y, target.point[0] - pose.x) - pose.yaw
-            facing = min(range(len(pano.views)), key=lambda k: abs(wrap_angle(pano.views[k].yaw_offset - bearing)))
+            facing = facing_view([v.yaw_offset for v in pano.views], pose, target.point)
         if self.detector == "semantic":
             located = semantic_views(pano, pose, self.goal, self.semantic)
             rec.goal_views = sorted(located)

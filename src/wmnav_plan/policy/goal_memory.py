@@ -132,6 +132,10 @@ class GoalMemory:
             return None
         return max(self.clusters, key=lambda c: (c.last_step, len(c.points), -c.id))
 
+    def summary(self) -> list[dict]:
+        """Every cluster as plain data for the step record: id, point (x, y), sightings."""
+        return [{"id": c.id, "point": list(c.point), "sightings": len(c.points)} for c in self.clusters]
+
     def drop(self, cluster: GoalCluster) -> None:
         if cluster in self.clusters:
             self.clusters.remove(cluster)
@@ -183,6 +187,13 @@ def approach_move(memory: GoalMemory, pose: Pose2D) -> tuple[float, float, float
     if t.best_range > memory.config.verify_distance:
         return max(0.0, d - memory.config.standoff), theta, d
     return d, theta, d
+
+
+def facing_view(yaw_offsets, pose: Pose2D, point: tuple[float, float]) -> int:
+    """Index of the view (robot-frame headings `yaw_offsets`, radians) nearest the bearing of
+    world `point` from `pose`."""
+    bearing = math.atan2(point[1] - pose.y, point[0] - pose.x) - pose.yaw
+    return min(range(len(yaw_offsets)), key=lambda k: abs(wrap_angle(yaw_offsets[k] - bearing)))
 
 
 def line_of_sight(blocked, x0: float, y0: float, x1: float, y1: float, clearance: float,

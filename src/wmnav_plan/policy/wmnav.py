@@ -38,7 +38,7 @@ from wmnav_plan.world_model.cvm import CuriosityValueMap, CVMConfig
 
 from .markers import draw_markers
 from .detect import DetectorConfig, semantic_views, vlm_locate
-from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, in_success_region
+from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, facing_view, in_success_region
 from .proposer import ActionProposer, Candidate, ProposerConfig
 from .records import StepRecord, StopReason, summarise_execution
 from .stack import NavStack
@@ -215,8 +215,7 @@ class WMNavAgent:
                     return rec
             action = self._explore(rec, pano, navs, best)
         rec.timing["act"] = time.perf_counter() - t
-        rec.goal_clusters = [{"id": c.id, "point": list(c.point), "sightings": len(c.points)}
-                             for c in self.goals.clusters]
+        rec.goal_clusters = self.goals.summary()
 
         t = time.perf_counter()
         rec.action = (action.r, action.theta)
@@ -248,16 +247,14 @@ class WMNavAgent:
         gx, gy = target.point
         if math.hypot(gx - pose.x, gy - pose.y) > gcfg.verify_distance:
             return False
-        bearing = math.atan2(gy - pose.y, gx - pose.x) - pose.yaw
-        i = min(range(len(pano.views)), key=lambda k: abs(wrap_angle(pano.views[k].yaw_offset - bearing)))
+        i = facing_view([v.yaw_offset for v in pano.views], pose, (gx, gy))
         rec.stage, rec.goal_flag = "goal", True
         self._goal_stage(rec, pano.views[i], navs[i], located.get(i))
         if self.goals.target is not None:
             rec.goal_point = self.goals.target.point
             if in_success_region(self.goals, pose, self.stack.occupancy):
                 rec.stop, rec.stop_reason = True, StopReason.IN_SUCCESS_REGION
-                rec.goal_clusters = [{"id": c.id, "point": list(c.point), "sightings": len(c.points)}
-                                     for c in self.goals.clusters]
+                rec.goal_clusters = self.goals.summary()
         return True
 
     def _predict(self, rec: StepRecord, pano: Panorama, navs) -> tuple[int, list[float], list[str], dict]:
