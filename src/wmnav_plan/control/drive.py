@@ -144,9 +144,14 @@ class Driver:
     def pose(self) -> Pose2D:
         return self.ekf.pose
 
+    def estimate(self, res: StepResult) -> None:
+        """Fuse one tick's odometry and pose fix into the EKF (a robot whose own fast loop
+        steps the EKF overrides this with nothing)."""
+        self.ekf.step(res.odometry, res.pose_fix)
+
     def tick(self, cmd: VelocityCommand, report: ExecutionReport) -> StepResult:
         res = self.robot.step(cmd)
-        self.ekf.step(res.odometry, res.pose_fix)
+        self.estimate(res)
         self.v_meas, self.omega_meas, self.time = res.odometry.v, res.odometry.omega, res.time
         p = self.ekf.pose
         report.executed.append((res.time, p.x, p.y, p.yaw))

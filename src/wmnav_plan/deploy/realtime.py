@@ -1,7 +1,7 @@
 """The driver and executor the stack uses on a real-time robot (`LinkRobot`).
 
 - `RealtimeDriver`: the lock-step driver, except that the robot's fast loop steps the EKF
-  (it runs every tick, also while nobody commands the robot), so `tick` only records.
+  (it runs every tick, also while nobody commands the robot), so a tick only records.
 - `RealtimeExecutor`: the optimising executor, except that its look-ahead while driving
   (capture a view, integrate it into the map, check the path) runs in a worker thread: a
   camera round trip and a map update must not delay a control tick. The path is reported
@@ -14,20 +14,12 @@ import threading
 
 from wmnav_plan.control.drive import Driver, ExecutionReport
 from wmnav_plan.control.executor import OptimisingExecutor
-from wmnav_plan.interfaces import StepResult, VelocityCommand
+from wmnav_plan.interfaces import StepResult
 
 
 class RealtimeDriver(Driver):
-    def tick(self, cmd: VelocityCommand, report: ExecutionReport) -> StepResult:
-        res = self.robot.step(cmd)
-        self.v_meas, self.omega_meas, self.time = res.odometry.v, res.odometry.omega, res.time
-        p = self.ekf.pose
-        report.executed.append((res.time, p.x, p.y, p.yaw))
-        report.commands.append((cmd.v, cmd.omega))
-        report.collisions += res.contacts
-        if self.on_tick is not None:
-            self.on_tick(res)
-        return res
+    def estimate(self, res: StepResult) -> None:
+        """Nothing: the robot's fast loop has already stepped the EKF with this tick."""
 
 
 class RealtimeExecutor(OptimisingExecutor):

@@ -29,7 +29,7 @@ from wmnav_plan.vocabulary import GOAL_NAMES
 from wmnav_plan.vlm.client import VLMClient
 from wmnav_plan.vlm.parsing import FALLBACK_MOVE
 
-from .detect import DetectorConfig, semantic_views, vlm_locate
+from .detect import DETECTORS, DetectorConfig, semantic_views, vlm_locate
 from .frontier import nearest_frontier
 from .markers import draw_markers
 from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, facing_view, in_success_region
@@ -37,9 +37,6 @@ from .proposer import ActionProposer, ProposerConfig
 from .records import StepRecord, StopReason, summarise_execution
 from .stack import NavStack
 from .wmnav import MOSAIC_WIDTH, mosaic_image
-
-
-DETECTORS = ("vlm", "semantic")
 
 
 class _Base:

@@ -1,6 +1,6 @@
 """Goal detection shared by every agent, so that comparisons isolate exploration.
 
-Two settings (policy.presets.DETECTORS), one for all agents of a comparison:
+Two settings (DETECTORS), one for all agents of a comparison:
 - "vlm": the VLM's own goal reading, as WMNav uses it: the goal is seen in a direction when
   PredictVLM scores it 10, and located by GoalVLM choosing the dense-ray marker at the goal
   (its end point, where the ray meets the object); a reply of 0 means "not really there".
@@ -21,6 +21,12 @@ from wmnav_plan.perception.depth import unproject
 
 from .markers import draw_markers
 from .proposer import ActionProposer, Candidate
+
+
+DETECTORS = ("vlm", "semantic")
+"""How every agent notices and locates the goal (one setting for all, so comparisons isolate
+exploration): "vlm" = the VLM's own goal reading (PredictVLM's 10 and GoalVLM's marker, as
+WMNav uses); "semantic" = the simulator's perfect camera detector (goal pixels + depth)."""
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from dataclasses import replace
 
 from wmnav_plan.interfaces import VLM
 
+from .detect import DETECTORS
 from .wmnav import WMNavAgent, WMNavConfig
 
 WMNAV_PRESETS: dict[str, WMNavConfig] = {
@@ -41,12 +42,6 @@ PAPER_TABLE2: dict[str, tuple[float, float]] = {
 """The paper's Table 2 (SR %, SPL %) per preset, HM3D v0.2, for comparison tables."""
 
 AGENTS = ("wmnav", "vlmnav", "frontier", "random")
-
-DETECTORS = ("vlm", "semantic")
-"""How every agent notices and locates the goal (one setting for all, so comparisons isolate
-exploration): "vlm" = the VLM's own goal reading (PredictVLM's 10 and GoalVLM's marker, as
-WMNav uses); "semantic" = the simulator's perfect camera detector (goal pixels + depth)."""
-
 
 def needs_vlm(agent: str, detector: str = "vlm") -> bool:
     """Whether `agent` with `detector` calls a VLM."""

@@ -37,7 +37,7 @@ from wmnav_plan.vocabulary import GOAL_NAMES
 from wmnav_plan.world_model.cvm import CuriosityValueMap, CVMConfig
 
 from .markers import draw_markers
-from .detect import DetectorConfig, semantic_views, vlm_locate
+from .detect import DETECTORS, DetectorConfig, semantic_views, vlm_locate
 from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, facing_view, in_success_region
 from .proposer import ActionProposer, Candidate, ProposerConfig
 from .records import StepRecord, StopReason, summarise_execution
@@ -47,8 +47,6 @@ from .trajectory_map import TrajectoryMapConfig, trajectory_map_image
 MEMORIES = ("none", "text_image", "cvm")
 MOSAIC_WIDTH = 960
 """Default width of PredictVLM's mosaic, pixels."""
-DETECTORS = ("vlm", "semantic")
-"""Goal detectors (policy.detect): the VLM's own reading, or the simulator's semantic camera."""
 
 
 @dataclass(frozen=True)
