@@ -167,6 +167,12 @@ def test_flood_of_commands_and_garbage_is_rejected_at_loop_rate(base):
             if i % 500 == 0:
                 dealer.send_multipart(schema.encode("hb", {"session": "x", "seq": i})[:1] + [b"stray"])
         time.sleep(1.0)
+        # the command socket conflates (the loop reads only the newest message), so a flood
+        # can hide every intruder command behind junk: offer a few more on their own
+        for i in range(5):
+            push.send_multipart(schema.encode(
+                "cmd", {"session": "intruder", "seq": 10_000 + i, "base_t": st0["t"], "v": 0.5, "omega": 1.5}))
+            time.sleep(0.1)
         elapsed = time.monotonic() - t0
         s1, st1 = c.stats(), state_once(base.port)
     finally:
