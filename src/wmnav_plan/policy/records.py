@@ -35,6 +35,8 @@ class StepRecord:
     explanations: list[str] | None = None
     cvm_values: list[float] | None = None
     """The CVM read back per direction after the update."""
+    frontier_values: list[float] | None = None
+    """CVM presets: the frontier term per direction (WMNavConfig.frontier_weight), 0..1."""
     direction: int | None = None
     """Index of the chosen direction (0..5)."""
     subtask: str = ""

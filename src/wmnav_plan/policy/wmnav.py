@@ -75,6 +75,13 @@ class WMNavConfig:
     """Distance scale of the frontier term: a frontier d metres away counts exp(-d / this)."""
     frontier_full_cells: int = 40
     """A frontier group of this many cells counts in full; smaller ones in proportion."""
+    tie_tolerance: float = 0.5
+    """CVM presets: directions whose read-back is within this of the best one's count as
+    equally curious, and among them the one facing the best frontier of the occupancy map
+    (the frontier term below, its explored layer) wins; then the higher score. Without it,
+    when every read-back has fallen to 0 (all around seen, scored low or visited) the raw
+    score alone decides and the agent goes back and forth between two places that each see
+    the other as the best of poor choices (0 = exact ties only)."""
     dead_end_radius: float = 1.0
     """A move that got nowhere marks this much around its goal point visited, and frontiers
     there are ignored (beyond the paper, for every CVM preset), metres."""
@@ -283,14 +290,17 @@ class WMNavAgent:
         else:
             rec.goal_views = [i for i, s in enumerate(scores) if s >= cfg.cvm.goal_score]
         free = np.array([bool(np.any(n.bin_free > 0)) for n in navs])
+        frontier = np.zeros(len(scores))
         if cfg.memory == "cvm":
             areas = self.cvm.areas(navs, pose)
             seen = [i in rec.goal_views for i in range(len(scores))]
             self.cvm.update(areas, scores, goal_visible=seen)
             values = np.asarray(self.cvm.read(areas), float)
+            frontier = self._frontier_term(pano, pose)
+            rec.frontier_values = [float(v) for v in frontier]
             if cfg.frontier_weight > 0:
                 values = ((1.0 - cfg.frontier_weight) * values
-                          + cfg.frontier_weight * cfg.cvm.goal_score * self._frontier_term(pano, pose))
+                          + cfg.frontier_weight * cfg.cvm.goal_score * frontier)
             rec.cvm_values = [float(v) for v in values]
             free = free & areas.nonempty
         else:
@@ -301,7 +311,9 @@ class WMNavAgent:
             cand = [int(i) for i in np.flatnonzero(free)]
         else:  # every direction blocked: the raw best
             cand = list(range(len(scores)))
-        best = max(cand, key=lambda i: (values[i], scores[i], -i))
+        tol = cfg.tie_tolerance if cfg.memory == "cvm" and not rec.goal_views else 0.0
+        top = max(values[i] for i in cand)
+        best = max(cand, key=lambda i: (values[i] >= top - tol - 1e-9, frontier[i], values[i], scores[i], -i))
         if cfg.memory == "text_image":
             self.history.append(f"Step {self.k}: went towards {angles[best]} degrees (score {scores[best]:g}): "
                                 f"{explanations[best] or 'no explanation'}")
