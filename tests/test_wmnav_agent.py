@@ -374,23 +374,42 @@ def test_presets_without_the_proposer_ask_the_stop_vlm():
 
 
 # -- preset g: the frontier term in the direction choice -------------------------------------
+def one_frontier_stack() -> FakeStack:
+    """Known floor for x, y in [-2, 2], walled at y = -2, y = +2 and x = -2: the only
+    frontier is at x = +2 (directions 0 and 5, 30 and 330 degrees)."""
+    stack = FakeStack()
+    state = np.full((200, 200), -1, np.int8)  # 10 x 10 m around the robot, unknown
+    state[60:140, 60:140] = 0
+    state[58:60, 58:142] = state[140:142, 58:142] = 1
+    state[58:142, 58:60] = 1
+    stack.occupancy = OccupancyMap.from_layout(state, (-5.0, -5.0))
+    return stack
+
+
 def test_preset_g_prefers_the_direction_of_a_frontier_on_equal_scores():
     vlm = ScriptedVLM(predict=predict([[5, 5, 5, 5, 5, 5]]), explore_action=explore_first,
                       plan=always({"subtask": "explore", "goal_flag": False}))
-    stack = FakeStack()
-    state = np.full((200, 200), -1, np.int8)  # 10 x 10 m around the robot, unknown
-    state[60:140, 60:140] = 0                 # known floor x, y in [-2, 2]
-    state[58:60, 58:142] = state[140:142, 58:142] = 1  # walls at y = -2 and y = +2
-    state[58:142, 58:60] = 1                  # and at x = -2: the only frontier is at x = +2
-    stack.occupancy = OccupancyMap.from_layout(state, (-5.0, -5.0))
+    stack = one_frontier_stack()
     for preset in ("g", "f"):
         agent = agent_for(preset, vlm, stack)
         rec = agent.step()
-        if preset == "g":
-            assert rec.direction in (0, 5)  # 30 or 330 degrees: towards x = +2
+        assert rec.direction in (0, 5)  # towards x = +2
+        assert rec.frontier_values[rec.direction] > 0.3 and rec.frontier_values[2] == 0.0
+        if preset == "g":  # the frontier term is in the read-back
             assert rec.cvm_values[rec.direction] > rec.cvm_values[2] + 1.0
-        else:  # the paper's read-back alone: all equal, the first direction
+        else:  # the paper's read-back alone is equal everywhere: the frontier breaks the tie
             assert len(set(np.round(rec.cvm_values, 3))) == 1
+
+
+@pytest.mark.parametrize("second, tolerance, expected", [(6, 1.5, {0, 5}), (6, 0.0, {3}), (8, 1.5, {3})])
+def test_read_backs_within_the_tolerance_are_tied_and_a_clearly_better_one_wins(second, tolerance, expected):
+    """Preset f: direction 3 (away from the only frontier) scored 6 among 5s ties with them
+    within a tolerance of 1.5 and the frontier decides; with exact ties only, or scored 8,
+    direction 3 wins whatever the frontier says."""
+    vlm = ScriptedVLM(predict=predict([[5, 5, 5, second, 5, 5]]), explore_action=explore_first,
+                      plan=always({"subtask": "explore", "goal_flag": False}))
+    rec = agent_for("f", vlm, one_frontier_stack(), tie_tolerance=tolerance).step()
+    assert rec.direction in expected
 
 
 def test_the_driven_path_is_visited_and_reads_zero():
