@@ -131,8 +131,14 @@ def shape_ok(task: str, obj) -> bool:
     if task == "plan":
         return set(obj) == {"subtask", "goal_flag"} and isinstance(obj["subtask"], str) and \
             type(obj["goal_flag"]) is bool
-    if task in ("explore_action", "goal_action"):
+    if task == "explore_action":
         return set(obj) == {"action", "reason"} and type(obj["action"]) is int and isinstance(obj["reason"], str)
+    if task == "goal_action":
+        box = obj.get("box")
+        return (set(obj) == {"action", "reason", "box"} and type(obj["action"]) is int
+                and isinstance(obj["reason"], str) and isinstance(box, list) and len(box) == 4
+                and all(type(x) is int and 0 <= x <= 1000 for x in box)
+                and (box == [0, 0, 0, 0] if obj["action"] == 0 else box[0] < box[2] and box[1] < box[3]))
     if task == "stop":
         return set(obj) == {"stop", "reason"} and type(obj["stop"]) is bool and isinstance(obj["reason"], str)
     return False

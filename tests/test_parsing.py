@@ -32,7 +32,7 @@ def _field(value, key: str, expected):
     got = getattr(value, key)
     if isinstance(got, dict):  # predict maps: the corpus keys angles as strings, checks a subset
         return {a: got[int(a)] for a in expected}
-    return got
+    return list(got) if isinstance(got, tuple) else got  # JSON has lists, the values tuples
 
 
 @pytest.mark.parametrize("case", CORPUS, ids=[f"{c['task']}:{c['name']}" for c in CORPUS])
@@ -84,6 +84,9 @@ def _random_exact(task: str, rng: random.Random, n_markers: int) -> tuple[str, d
         reply = {"stop": rng.random() < 0.5, "reason": rng.choice(words)}
     else:
         reply = {"action": rng.randint(0, n_markers), "reason": rng.choice(words)}
+        if task == "goal_action":
+            left, top = rng.randint(0, 999), rng.randint(0, 999)
+            reply["box"] = [left, top, rng.randint(left + 1, 1000), rng.randint(top + 1, 1000)]
     items = list(reply.items())
     rng.shuffle(items)  # key order is free
     return json.dumps(dict(items), ensure_ascii=rng.random() < 0.5, indent=rng.choice([None, 2])), reply
@@ -107,6 +110,7 @@ def test_exact_replies_parse_strictly_and_exactly(task):
             assert (v.stop, v.reason) == (reply["stop"], reply["reason"].strip())
         else:
             assert (v.action, v.reason) == (reply["action"], reply["reason"].strip())
+            assert v.box == (tuple(reply["box"]) if task == "goal_action" else None)
 
 
 def test_strict_predict_needs_six_distinct_angles():

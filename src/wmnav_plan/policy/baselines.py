@@ -131,12 +131,12 @@ class _Base:
             return
         view = pano.views[i]
         nav = compute_navigability(view, self.navigability)
-        chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
+        point, chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
         if chosen is None and cands:
             self.goals.reject_in_view(pose, view.yaw_offset, 0.5 * math.radians(view.spec.hfov_deg),
                                       view.spec.max_depth + self.goal_config.merge_radius)
-        elif chosen is not None:
-            self.goals.add(chosen.endpoint(pose), self.k, seen_from=(pose.x, pose.y))
+        elif point is not None:
+            self.goals.add(point, self.k, seen_from=(pose.x, pose.y))
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,10 @@
 
 Two settings (DETECTORS), one for all agents of a comparison:
 - "vlm": the VLM's own goal reading, as WMNav uses it: the goal is seen in a direction when
-  PredictVLM scores it 10, and located by GoalVLM choosing the dense-ray marker at the goal
-  (its end point, where the ray meets the object); a reply of 0 means "not really there".
+  PredictVLM scores it 10, and located by GoalVLM choosing the dense-ray marker at the goal;
+  a reply of 0 means "not really there". Beyond WMNav (which takes the marker's end point,
+  where the ray meets the first obstacle), GoalVLM also boxes the goal and the box's depth
+  locates it: a TV on the wall behind a sofa is at the wall, not at the sofa's front.
 - "semantic": the simulator's perfect camera detector: goal-category pixels of the semantic
   image (>= min_pixels at 320 x 240, scaled by image area), located with depth and the pose
   estimate (median of their points, within max_range). Only a simulator provides it.
@@ -11,12 +13,14 @@ Two settings (DETECTORS), one for all agents of a comparison:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from wmnav_plan.interfaces import CameraView, Panorama, Pose2D, VLMImage
 from wmnav_plan.perception.depth import unproject
+from wmnav_plan.vlm.prompts import BOX_SCALE
 
 
 from .markers import draw_markers
@@ -88,16 +92,52 @@ def semantic_views(pano: Panorama, pose: Pose2D, category: str,
     return out
 
 
+BOX_NEAR_PERCENTILE = 25.0
+"""A goal box is located at its nearest quarter of depth points (the object's near side: the
+far part of a box holds the object's back and what shows behind it)."""
+
+
+def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], scale: int,
+              min_points: int = 4) -> tuple[float, float] | None:
+    """World (x, y) of the object in a VLM's box (left, top, right, bottom on a 0..scale grid
+    of the image): the median of the depth points of the box's pixels that lie within its
+    BOX_NEAR_PERCENTILE-th percentile of range from the robot. None with fewer than
+    `min_points` depth returns in the box (all beyond the depth limit, or nearer than its
+    minimum)."""
+    h, w = view.depth.shape
+    u0, v0 = int(box[0] * w / scale), int(box[1] * h / scale)
+    u1, v1 = max(u0 + 1, int(math.ceil(box[2] * w / scale))), max(v0 + 1, int(math.ceil(box[3] * h / scale)))
+    pts = unproject(view, pose)
+    inside = pts.hit & (pts.u >= u0) & (pts.u < u1) & (pts.v >= v0) & (pts.v < v1)
+    if inside.sum() < min_points:
+        return None
+    xy = pts.world[inside, :2]
+    rng = np.hypot(xy[:, 0] - pose.x, xy[:, 1] - pose.y)
+    near = xy[rng <= np.percentile(rng, BOX_NEAR_PERCENTILE)]
+    p = np.median(near, axis=0)
+    return float(p[0]), float(p[1])
+
+
 def vlm_locate(vlm, rec, proposer: ActionProposer, view: CameraView, nav, pose: Pose2D,
-               goal: str) -> tuple[Candidate | None, list[Candidate]]:
-    """GoalVLM on one view: dense-ray markers, the VLM picks the one at the goal.
-    Returns (the chosen candidate or None for "not really there" / no marker, all candidates)."""
+               goal: str) -> tuple[tuple[float, float] | None, Candidate | None, list[Candidate]]:
+    """GoalVLM on one view: dense-ray markers, the VLM picks the one at the goal and boxes the
+    goal. Returns (the goal's world point, the chosen candidate, all candidates); the point
+    and candidate are None for "not really there" or no marker to offer. The point is the
+    box's depth (`box_point`) when the reply has a usable box, else the marker's end point
+    (where its ray meets the first obstacle: for a goal behind furniture, the furniture's
+    front, short of the goal by the furniture's depth)."""
     cands = proposer.propose_goal(nav, view, pose)
     if not cands:
-        return None, cands
+        return None, None, cands
     rgb, markers = draw_markers(view.rgb, cands)
     act = vlm.ask(rec, "goal_action", "goal_action",
                   [VLMImage(rgb, view.semantic, view.labels, tuple(markers), "goal markers")],
                   n_markers=len(cands), goal=goal)
     rec.choice = act.action
-    return next((c for c in cands if c.number == act.action), None), cands
+    chosen = next((c for c in cands if c.number == act.action), None)
+    if chosen is None:
+        return None, None, cands
+    point = box_point(view, pose, act.box, BOX_SCALE) if act.box is not None else None
+    rec.goal_box = list(act.box) if act.box is not None else None
+    rec.goal_located_by = "marker" if point is None else "box"
+    return (chosen.endpoint(pose) if point is None else point), chosen, cands

@@ -49,6 +49,11 @@ class StepRecord:
     """The executed polar action (r m, theta rad)."""
     goal_point: tuple[float, float] | None = None
     """The target goal cluster's point, world metres (estimated frame)."""
+    goal_box: list[int] | None = None
+    """GoalVLM's box around the goal (left, top, right, bottom, 0..1000), when it gave one."""
+    goal_located_by: str = ""
+    """How this step's goal sighting was located: "box" (the box's depth), "marker" (the
+    chosen marker's end point), "camera" (the semantic detector) or "" (none)."""
     goal_clusters: list[dict[str, Any]] = field(default_factory=list)
     """Every goal cluster after this step: id, point (x, y), sightings."""
     goal_views: list[int] = field(default_factory=list)

@@ -361,14 +361,14 @@ class WMNavAgent:
         half = 0.5 * math.radians(view.spec.hfov_deg)
         if self.config.detector == "semantic":
             point = located
+            rec.goal_located_by = "camera" if point is not None else ""
             t = self.goals.target
             near = t is not None and math.hypot(t.point[0] - pose.x, t.point[1] - pose.y) < gcfg.blind_distance
             if point is None and not near:
                 self.goals.reject_in_view(pose, view.yaw_offset, half, self.config.semantic_detector.max_range)
         else:
-            chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
+            point, chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
             rec.candidates = [_cand(c) for c in cands]
-            point = None if chosen is None else chosen.endpoint(pose)
             if chosen is None and cands:
                 self.goals.reject_in_view(pose, view.yaw_offset, half, view.spec.max_depth + gcfg.merge_radius)
         if point is None:

@@ -9,7 +9,7 @@ Replies are text in each task's JSON shape (they go through the same parser as a
                  a trajectory map as a later image: vlm.offline_memory)
   plan           {"subtask", "goal_flag"}                                   (vlm.offline_world)
   explore_action {"action", "reason"}, 0 = turn around                      (vlm.offline_actions)
-  goal_action    {"action", "reason"}, 0 = the goal is not really there     (vlm.offline_actions)
+  goal_action    {"action", "reason", "box"}, 0 = the goal is not really there (vlm.offline_actions)
   stop           {"stop", "reason"}                                         (vlm.offline_actions)
 
 Token counts are estimates: tokens_in = ceil(len(prompt) / 4) + 258 per image (Gemini's
@@ -38,7 +38,8 @@ from wmnav_plan.vlm.offline_world import (
     Direction, WorldConfig, object_name, plan_subtask, predict_direction, recent_room_counts, with_current_room,
 )
 from wmnav_plan.vlm.priors import Priors, load_priors
-from wmnav_plan.vlm.scene_reading import ReadingConfig, SceneReading, read_scene, split_tiles
+from wmnav_plan.vlm.prompts import BOX_SCALE
+from wmnav_plan.vlm.scene_reading import ReadingConfig, SceneReading, goal_box, read_scene, split_tiles
 
 log = logging.getLogger(__name__)
 
@@ -185,7 +186,11 @@ class OfflineVLM:
             action, reason = 0, f"There is no {object_name(goal)} in this view after all."
         elif action > 0:
             action, reason = self._maybe_wrong_marker(action, reason, numbers)
-        return {"action": int(action), "reason": reason}
+        box = None
+        at = next((m for m in image.markers if m.number == action), None) if action > 0 else None
+        if at is not None:
+            box = goal_box(image.semantic, image.labels, goal, (at.u, at.v), BOX_SCALE)
+        return {"action": int(action), "reason": reason, "box": list(box) if box else [0, 0, 0, 0]}
 
     def _stop(self, request: VLMRequest, goal: str) -> dict:
         image = self._image(request, "stop")

@@ -13,7 +13,8 @@ scored: choosing it is the reply 0.
 
 goal_action: the marker whose end point is nearest to the goal (its pixels, or the floor line
 below it: a ray ends at the wall under a TV), within `goal_tolerance` pixels (ties: nearest
-to the goal's centroid); 0 when the goal is not visible or no marker is near it.
+to the goal's centroid); 0 when the goal is not visible or no marker is near it. With it, the
+box of the goal instance that marker points at (scene_reading.goal_box).
 
 stop: the goal is visible and close: max(its lowest pixel, the floor line below it) at least
 `stop_min_bottom` of the way down, with at least `stop_min_frac` of the image (tuned on

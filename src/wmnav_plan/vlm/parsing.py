@@ -25,7 +25,7 @@ from typing import Any, Iterator, Literal
 
 from wmnav_plan.vocabulary import PANORAMA_ANGLES
 from wmnav_plan.vlm.jsonish import MISSING, as_bool, as_int, as_text, get_key, read_values, walk
-from wmnav_plan.vlm.prompts import REPLY_SCHEMAS, reply_schema, schema_errors
+from wmnav_plan.vlm.prompts import BOX_SCALE, REPLY_SCHEMAS, reply_schema, schema_errors
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +65,9 @@ class ActionParse:
     """Marker number 1..n; 0 = turn around (explore) / goal not there (goal); FALLBACK_MOVE."""
     reason: str
     """The model's reason ("" when none was given)."""
+    box: tuple[int, int, int, int] | None = None
+    """goal_action: the goal's box in the image, (left, top, right, bottom) on the 0..BOX_SCALE
+    scale of both axes; None when the reply gives none or an invalid one."""
 
 
 @dataclass(frozen=True)
@@ -171,6 +174,7 @@ _SUBTASK_KEYS = frozenset({"subtask", "sub_task", "new_subtask", "next_subtask",
 _FLAG_KEYS = frozenset({"goal_flag", "flag", "goalflag", "goal_found", "goal_visible", "is_goal"})
 _ACTION_KEYS = frozenset({"action", "marker", "choice", "answer", "selected_marker", "chosen_marker",
                            "marker_number", "action_number", "selection", "selected_action"})
+_BOX_KEYS = frozenset({"box", "bbox", "bounding_box", "goal_box", "box_2d"})
 _STOP_KEYS = frozenset({"stop", "should_stop", "stop_decision", "decision", "done"})
 
 
@@ -228,8 +232,30 @@ def _action_from(value: Any, n_markers: int | None, turn_around: bool) -> Action
     for node in walk(value):
         if isinstance(node, dict) and (raw := get_key(node, _ACTION_KEYS)) is not MISSING:
             action = 0 if turn_around and isinstance(raw, str) and _TURN_AROUND.search(raw) else as_int(raw)
-            return ActionParse(_check_action(action, raw, n_markers), as_text(get_key(node, _REASON_KEYS)))
+            box = None if turn_around else as_box(get_key(node, _BOX_KEYS))
+            return ActionParse(_check_action(action, raw, n_markers), as_text(get_key(node, _REASON_KEYS)), box)
     return None
+
+
+def as_box(v: Any) -> tuple[int, int, int, int] | None:
+    """(left, top, right, bottom) from four numbers 0..BOX_SCALE (or numeric strings) with
+    left < right and top < bottom; else None (a bad box is dropped, the answer kept)."""
+    if not isinstance(v, (list, tuple)) or len(v) != 4:
+        return None
+    out = []
+    for x in v:
+        if isinstance(x, str):
+            try:
+                x = float(x.strip())
+            except ValueError:
+                return None
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            return None
+        if not 0 <= x <= BOX_SCALE:
+            return None
+        out.append(int(round(x)))
+    left, top, right, bottom = out
+    return (left, top, right, bottom) if left < right and top < bottom else None
 
 
 def _check_action(action: int | None, raw: Any, n_markers: int | None) -> int:
@@ -324,7 +350,7 @@ def _strict(task: str, text: str, n_markers: int | None) -> ParseValue:
         return PlanParse(obj["subtask"].strip(), obj["goal_flag"])
     if task == "stop":
         return StopParse(obj["stop"], obj["reason"].strip())
-    return ActionParse(obj["action"], obj["reason"].strip())
+    return ActionParse(obj["action"], obj["reason"].strip(), as_box(obj.get("box")))
 
 
 def _tolerant(task: str, text: str, n_markers: int | None) -> tuple[ParseValue, str]:

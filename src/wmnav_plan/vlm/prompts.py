@@ -57,6 +57,20 @@ def _reason_object(key: str, key_schema: dict) -> dict:
     }
 
 
+BOX_SCALE = 1000
+"""A goal box's coordinates run 0..BOX_SCALE across the image (left to right, top to bottom)."""
+
+
+def _with_box(schema: dict) -> dict:
+    """`schema` with "box": [left, top, right, bottom], integers 0..BOX_SCALE ([0, 0, 0, 0]
+    for none). Required, so that strict structured-output modes (all properties required)
+    take the schema; a reply without it still parses tolerantly."""
+    schema["properties"]["box"] = {"type": "array", "minItems": 4, "maxItems": 4,
+                                   "items": {"type": "integer", "minimum": 0, "maximum": BOX_SCALE}}
+    schema["required"].append("box")
+    return schema
+
+
 REPLY_SCHEMAS: dict[str, dict] = {
     "predict": {
         "type": "object",
@@ -87,7 +101,7 @@ REPLY_SCHEMAS: dict[str, dict] = {
         "additionalProperties": False,
     },
     "explore_action": _reason_object("action", {"type": "integer", "minimum": 0}),
-    "goal_action": _reason_object("action", {"type": "integer", "minimum": 0}),
+    "goal_action": _with_box(_reason_object("action", {"type": "integer", "minimum": 0})),
     "stop": _reason_object("stop", {"type": "boolean"}),
 }
 """Task -> JSON schema of its reply (the subset: type, properties, required,

@@ -302,3 +302,30 @@ def goal_distances(semantic: np.ndarray, labels: dict[int, SemanticLabel], goal:
     target[rows[keep], cols[keep]] = True
     dist = cv2.distanceTransform(np.where(target, 0, 255).astype(np.uint8), cv2.DIST_L2, 5)
     return [float(dist[int(v), int(u)]) for u, v in points]
+
+
+def goal_box(semantic: np.ndarray, labels: dict[int, SemanticLabel], goal: str, near: tuple[float, float],
+             scale: int) -> tuple[int, int, int, int] | None:
+    """The box of the goal instance in view whose pixels (or the floor line below them) come
+    nearest to the image point `near` (u, v): (left, top, right, bottom) on a 0..scale grid of
+    both axes; None when no goal is in view. What a VLM asked to box "the goal you mean" gives."""
+    sem = np.asarray(semantic)
+    h, w = sem.shape[:2]
+    best = None
+    for k in _goal_ids(labels, goal):
+        mask = sem == k
+        if not mask.any():
+            continue
+        target = mask.copy()
+        cols, rows = floor_line_below(sem, mask, labels)
+        keep = rows < h
+        target[rows[keep], cols[keep]] = True
+        vv, uu = np.nonzero(target)
+        d = float(np.min(np.hypot(uu - near[0], vv - near[1])))
+        if best is None or d < best[0]:
+            best = (d, mask)
+    if best is None:
+        return None
+    vv, uu = np.nonzero(best[1])
+    box = (uu.min() / w, vv.min() / h, (uu.max() + 1) / w, (vv.max() + 1) / h)
+    return tuple(int(round(scale * x)) for x in box)  # type: ignore[return-value]
