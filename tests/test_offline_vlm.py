@@ -353,10 +353,24 @@ def test_goal_action_picks_the_marker_at_the_goal():
     sem = put(bedroom(480, 640), BED, 0.5, 0.7, 0.55, 0.85)  # rows 240..335, cols 352..543
     markers = (Marker(1, 150, 400), Marker(2, 450, 345), Marker(3, 600, 420))
     vlm = OfflineVLM()
-    assert ask(vlm, "goal_action", image(sem, markers), n_markers=3)["action"] == 2
-    away = (Marker(1, 150, 400), Marker(2, 600, 440))
-    assert ask(vlm, "goal_action", image(sem, away), n_markers=2)["action"] == 0
-    assert ask(vlm, "goal_action", image(bedroom(480, 640), markers), n_markers=3)["action"] == 0
+    reply = ask(vlm, "goal_action", image(sem, markers), n_markers=3)
+    assert reply["action"] == 2 and reply["box"] == [550, 500, 850, 700]  # the bed's pixels
+    away = (Marker(1, 150, 400), Marker(2, 600, 440))  # none ends at the bed: the closest one
+    assert ask(vlm, "goal_action", image(sem, away), n_markers=2) == {
+        "action": 2, "reason": "The bed is in view; marker 2 is the move closest to it.", "box": [550, 500, 850, 700]}
+    assert ask(vlm, "goal_action", image(bedroom(480, 640), markers), n_markers=3) == {
+        "action": 0, "reason": "There is no bed in this view after all.", "box": [0, 0, 0, 0]}
+
+
+def test_goal_action_boxes_the_instance_its_marker_points_at():
+    other = 20  # a second bed
+    sem = put(put(bedroom(480, 640), BED, 0.5, 0.7, 0.05, 0.3), other, 0.5, 0.7, 0.6, 0.9)
+    labels = {**LABELS, other: SemanticLabel("object", category="bed", instance="bed|2")}
+    for number, u, box in ((1, 100, [50, 500, 300, 700]), (2, 480, [600, 500, 900, 700])):
+        img = VLMImage(rgb=np.zeros(sem.shape + (3,), np.uint8), semantic=sem, labels=labels,
+                       markers=(Marker(number, u, 345),))
+        assert ask(OfflineVLM(), "goal_action", img, n_markers=1) == {
+            "action": number, "reason": f"Marker {number} ends on the floor right at the bed.", "box": box}
 
 
 def test_goal_action_on_the_floor_below_a_wall_tv():
@@ -364,7 +378,8 @@ def test_goal_action_on_the_floor_below_a_wall_tv():
     markers = (Marker(1, 100, 420), Marker(2, 320, 340), Marker(3, 560, 400))
     vlm = OfflineVLM()
     assert ask(vlm, "goal_action", image(sem, markers), goal="tv_monitor", n_markers=3)["action"] == 2
-    assert ask(vlm, "goal_action", image(sem, markers[::2]), goal="tv_monitor", n_markers=2)["action"] == 0
+    far = ask(vlm, "goal_action", image(sem, markers[::2]), goal="tv_monitor", n_markers=2)
+    assert far["action"] in (1, 2) and far["box"] == [350, 200, 650, 400]  # the TV, not the floor below
 
 
 # -- stop ------------------------------------------------------------------------------------

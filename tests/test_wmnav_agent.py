@@ -312,6 +312,44 @@ def test_line_of_sight_ignores_the_object_itself():
     assert not line_of_sight(blocked, 0, 0, 1.5, 0, clearance=0.3, step=0.01)
 
 
+def _sofa_and_tv_wall_view():
+    """Heading 0: a sofa (0.8 m high) from x = 1.0 to 1.8 m, and the wall with the TV at
+    x = 2.5 m behind it, seen above the sofa in the top of the image."""
+    return make_view(SPEC, 0.0, boxes=((1.0, -0.8, 1.8, 0.8, 0.8), wall_box(0.0, 2.5)))
+
+
+def test_a_goal_box_is_located_by_its_depth_not_by_the_marker_in_front_of_it():
+    from wmnav_plan.perception.navigability import compute_navigability
+    from wmnav_plan.policy.detect import box_point, vlm_locate
+    from wmnav_plan.policy.proposer import ActionProposer, ProposerConfig
+    from wmnav_plan.policy.records import StepRecord
+    from wmnav_plan.vlm.client import VLMClient
+
+    view, pose = _sofa_and_tv_wall_view(), Pose2D(1.0, 2.0, 0.5)
+    x, y = box_point(view, pose, (300, 50, 700, 300), 1000)  # the wall above the sofa
+    ahead = (x - pose.x) * math.cos(pose.yaw) + (y - pose.y) * math.sin(pose.yaw)
+    assert ahead == pytest.approx(2.5, abs=0.1)
+    assert box_point(view, pose, (0, 990, 5, 1000), 1000) is None  # too few depth returns
+    open_top = make_view(SPEC, 0.0, boxes=((1.0, -0.8, 1.8, 0.8, 0.8),))  # the sofa alone: no depth above it
+    for box, expect in (([300, 50, 700, 300], "box"), ([0, 0, 0, 0], "marker"), ([0, 0, 40, 40], None)):
+        if expect is None:
+            view = open_top
+        nav = compute_navigability(view)
+        vlm = VLMClient(ScriptedVLM(goal_action=always({"action": 1, "reason": "at the TV", "box": box})))
+        rec = StepRecord(0)
+        point, chosen, cands = vlm_locate(vlm, rec, ActionProposer(ProposerConfig()), view, nav, pose, "tv_monitor")
+        assert chosen is not None and cands
+        if expect is None:  # boxed far from the marker, the box beyond the depth: not located
+            assert point is None
+            continue
+        assert rec.goal_located_by == expect
+        d = math.hypot(point[0] - pose.x, point[1] - pose.y)
+        if expect == "box":
+            assert d == pytest.approx(2.5, abs=0.3)
+        else:  # the marker's ray ends at the sofa's front
+            assert d < 1.3
+
+
 def test_goal_clusters_keep_instances_apart():
     mem = GoalMemory(GoalMemoryConfig(merge_radius=1.0))
     mem.add((0.0, 3.0), step=1)

@@ -121,11 +121,12 @@ def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], sc
 def vlm_locate(vlm, rec, proposer: ActionProposer, view: CameraView, nav, pose: Pose2D,
                goal: str) -> tuple[tuple[float, float] | None, Candidate | None, list[Candidate]]:
     """GoalVLM on one view: dense-ray markers, the VLM picks the one at the goal and boxes the
-    goal. Returns (the goal's world point, the chosen candidate, all candidates); the point
-    and candidate are None for "not really there" or no marker to offer. The point is the
-    box's depth (`box_point`) when the reply has a usable box, else the marker's end point
-    (where its ray meets the first obstacle: for a goal behind furniture, the furniture's
-    front, short of the goal by the furniture's depth)."""
+    goal. Returns (the goal's world point, the chosen candidate, all candidates); both are
+    None for "not really there" or no marker to offer. The point is the box's depth
+    (`box_point`) when the reply has a usable box, else the marker's end point (where its ray
+    meets the first obstacle: for a goal behind furniture, the furniture's front, short of the
+    goal by the furniture's depth) when that lies at the box (or there is no box); else None
+    with the candidate given (the goal is there, but not located this time)."""
     cands = proposer.propose_goal(nav, view, pose)
     if not cands:
         return None, None, cands
@@ -139,5 +140,22 @@ def vlm_locate(vlm, rec, proposer: ActionProposer, view: CameraView, nav, pose: 
         return None, None, cands
     point = box_point(view, pose, act.box, BOX_SCALE) if act.box is not None else None
     rec.goal_box = list(act.box) if act.box is not None else None
-    rec.goal_located_by = "marker" if point is None else "box"
-    return (chosen.endpoint(pose) if point is None else point), chosen, cands
+    if point is not None:
+        rec.goal_located_by = "box"
+        return point, chosen, cands
+    if act.box is not None and not _near_box(chosen, act.box, view):
+        return None, chosen, cands  # the goal is boxed away from every marker and out of depth range
+    rec.goal_located_by = "marker"
+    return chosen.endpoint(pose), chosen, cands
+
+
+BOX_MARGIN = 0.1
+"""A marker locates a boxed goal whose depth is unusable only when its end point lies within
+the box grown by this fraction of the image width on every side."""
+
+
+def _near_box(c: Candidate, box: tuple[int, int, int, int], view: CameraView) -> bool:
+    h, w = view.depth.shape
+    m = BOX_MARGIN * w
+    return (box[0] * w / BOX_SCALE - m <= c.u <= box[2] * w / BOX_SCALE + m
+            and box[1] * h / BOX_SCALE - m <= c.v <= box[3] * h / BOX_SCALE + m)

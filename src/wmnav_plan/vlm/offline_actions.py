@@ -13,8 +13,9 @@ scored: choosing it is the reply 0.
 
 goal_action: the marker whose end point is nearest to the goal (its pixels, or the floor line
 below it: a ray ends at the wall under a TV), within `goal_tolerance` pixels (ties: nearest
-to the goal's centroid); 0 when the goal is not visible or no marker is near it. With it, the
-box of the goal instance that marker points at (scene_reading.goal_box).
+to the goal's centroid), else the marker nearest to it (as the prompt asks); 0 when the goal
+is not visible. With it, the box of the goal instance that marker points at
+(scene_reading.goal_box).
 
 stop: the goal is visible and close: max(its lowest pixel, the floor line below it) at least
 `stop_min_bottom` of the way down, with at least `stop_min_frac` of the image (tuned on
@@ -130,8 +131,9 @@ def goal_choice(semantic: np.ndarray, labels: dict[int, SemanticLabel], markers:
     dists = goal_distances(semantic, labels, whole.goal, [(m.u, m.v) for m in markers])
     cu, cv_ = whole.goal_center
     near = [(d, math.hypot(m.u - cu, m.v - cv_), m.number) for m, d in zip(markers, dists) if d <= tol]
-    if not near:
-        return 0, f"The {g} is in view but no marked move ends near it."
+    if not near:  # the prompt asks for the marker closest to it, near or not
+        _, number = min((d, m.number) for m, d in zip(markers, dists))
+        return number, f"The {g} is in view; marker {number} is the move closest to it."
     _, _, number = min(near)
     return number, f"Marker {number} ends on the floor right at the {g}."
 
