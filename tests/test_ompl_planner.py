@@ -257,8 +257,17 @@ def test_goal_snaps_only_to_reachable_side() -> None:
 
 
 def test_walled_off_goal_is_no_path() -> None:
-    r = OMPLPlanner().plan(walled_goal_map(), START, (8.0, 2.0))
+    r = OMPLPlanner().plan(walled_goal_map(), START, (8.0, 2.0))  # 3 m beyond the closed door
     assert r.status == "no_path" and math.isinf(r.length) and "walled off" in r.detail
+
+
+def test_walled_off_goal_near_the_wall_snaps_to_the_start_side() -> None:
+    """A free goal just beyond a wall (a TV's foot behind a sofa, the far side of a wall seen
+    over furniture) is approached as near as the start's side allows."""
+    g = walled_goal_map()
+    r = OMPLPlanner(PlannerConfig(goal_snap_radius=1.0)).plan(g, START, (5.6, 2.0))
+    assert r.status == "goal_snapped" and r.goal_used[0] < 5.0
+    assert_collision_free(g, r.path)
 
 
 def test_start_in_inflation_escapes(rooms: GridMap) -> None:

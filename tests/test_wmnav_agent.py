@@ -281,17 +281,48 @@ def test_stop_only_inside_the_success_region_on_a_fresh_sighting():
 
 
 def test_a_wrong_far_sighting_is_not_stopped_at():
-    """Located wrongly from afar: arriving at the point, the fresh look does not see the goal
-    there (GoalVLM answers 0), so the cluster is dropped instead of stopped at."""
+    """Located wrongly from afar: near the point (within verify_distance, beyond
+    blind_distance), the fresh look does not see the goal there (GoalVLM answers 0), so the
+    cluster is dropped instead of approached and stopped at."""
     def goal(req, k):
         return central_marker(req, k) if k == 0 else {"action": 0, "reason": "no bed here"}
     vlm = ScriptedVLM(**goal_scripts(goal))
     stack = FakeStack(walls=[None, 3.0, None, None, None, None])
     agent = agent_for("f", vlm, stack)
     gx, gy = agent.step().goal_point
-    stack.pose = Pose2D(gx, gy - 0.5, 0.0)
+    stack.pose = Pose2D(gx, gy - 1.5, 0.0)
     rec = agent.step()
     assert not rec.stop and agent.goals.clusters == [] and agent.goals.dropped == 1
+
+
+def test_a_miss_from_within_the_blind_distance_keeps_the_target():
+    """0.5 m from a target seen from close by, a look that misses it (the camera no longer
+    shows it) does not drop it; the stop then rests on the earlier close sighting."""
+    def goal(req, k):
+        return central_marker(req, k) if k == 0 else {"action": 0, "reason": "no bed here", "box": [0, 0, 0, 0]}
+    vlm = ScriptedVLM(**goal_scripts(goal))
+    agent = agent_for("f", vlm, FakeStack(walls=[None, 1.8, None, None, None, None]))
+    gx, gy = agent.step().goal_point  # seen from 1.8 m: close
+    agent.stack.pose = Pose2D(gx, gy - 0.5, 0.0)
+    rec = agent.step()
+    assert rec.stop and rec.stop_reason == "in_success_region" and agent.goals.dropped == 0
+
+
+def test_a_high_object_is_looked_at_from_beyond_where_it_leaves_the_image():
+    """A TV whose lower edge is 1.4 m up leaves the top of the default camera's image within
+    ~1.7 m: the approach stops short of that to look again, and a miss closer in keeps it."""
+    from wmnav_plan.policy.goal_memory import approach_move
+
+    spec = CameraSpec()
+    blind = spec.out_of_view_below(1.4)
+    assert 1.5 < blind < 2.0 and spec.out_of_view_below(0.5) == 0.0
+    mem = GoalMemory(GoalMemoryConfig())
+    c = mem.add((4.0, 0.0), 0, seen_from=(0.0, 0.0), blind_range=blind)
+    assert mem.look_distance(c) == pytest.approx(blind + mem.config.blind_margin)
+    r, theta, d = approach_move(mem, Pose2D(0.0, 0.0, 0.0))
+    assert d == pytest.approx(4.0) and r == pytest.approx(4.0 - blind - mem.config.blind_margin)
+    assert mem.near_blind(Pose2D(4.0 - 0.9 * blind, 0.0, 0.0))
+    assert not mem.near_blind(Pose2D(4.0 - 1.1 * blind, 0.0, 0.0))
 
 
 def test_success_region_needs_line_of_sight():
@@ -326,7 +357,9 @@ def test_a_goal_box_is_located_by_its_depth_not_by_the_marker_in_front_of_it():
     from wmnav_plan.vlm.client import VLMClient
 
     view, pose = _sofa_and_tv_wall_view(), Pose2D(1.0, 2.0, 0.5)
-    x, y = box_point(view, pose, (300, 50, 700, 300), 1000)  # the wall above the sofa
+    fix = box_point(view, pose, (300, 50, 700, 300), 1000)  # the wall above the sofa
+    (x, y), low = fix.point, fix.low
+    assert 0.8 <= low <= 1.3  # the box's lower edge: the wall just above the sofa's back
     ahead = (x - pose.x) * math.cos(pose.yaw) + (y - pose.y) * math.sin(pose.yaw)
     assert ahead == pytest.approx(2.5, abs=0.1)
     assert box_point(view, pose, (0, 990, 5, 1000), 1000) is None  # too few depth returns
@@ -383,6 +416,19 @@ def test_a_failed_approach_is_counted_and_gives_up():
     assert recs[0].stage == "goal" and not recs[0].goal_flag  # approaching without a fresh sighting
     assert agent.goals.target is None and agent.goals.dropped == 1
     assert recs[-1].stage == "explore"
+
+
+def test_a_goal_given_up_as_out_of_reach_is_not_taken_up_again():
+    mem = GoalMemory(GoalMemoryConfig(max_failed_approaches=2))
+    c = mem.add((3.0, 0.0), 0, seen_from=(0.0, 0.0))
+    assert not mem.approach_failed(c) and mem.approach_failed(c)  # the second failure gives up
+    assert mem.clusters == [] and mem.is_given_up((3.2, 0.1))
+    assert mem.add((3.2, 0.1), 1, seen_from=(0.0, 0.0)) is None and mem.clusters == []
+    other = mem.add((0.0, 3.0), 2, seen_from=(0.0, 0.0))  # another instance still counts
+    assert other is not None and mem.target is other
+    pose = Pose2D(0.0, 0.0, 0.0)
+    assert mem.given_up_in_view(pose, 0.0, math.radians(40), 5.0)
+    assert not mem.given_up_in_view(pose, math.pi / 2, math.radians(40), 5.0)
 
 
 def test_semantic_detector_flags_the_goal_without_the_vlms_flag():

@@ -64,6 +64,15 @@ class CameraSpec:
     def vfov_deg(self) -> float:
         return math.degrees(2.0 * math.atan((self.height / 2.0) / self.fx))
 
+    def out_of_view_below(self, z: float) -> float:
+        """Horizontal range within which a point `z` metres above the floor is above the top
+        of the image (a TV on a wall seen from close by), metres; 0 for points no higher than
+        the camera, inf when the image's top edge does not look upward."""
+        top = math.radians(self.pitch_deg + 0.5 * self.vfov_deg)
+        if z <= self.height_m:
+            return 0.0
+        return (z - self.height_m) / math.tan(top) if top > 0 else math.inf
+
     @property
     def cx(self) -> float:
         return (self.width - 1) / 2.0

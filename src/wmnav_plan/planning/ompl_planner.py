@@ -12,9 +12,10 @@ Start and goal handling, before OMPL is called:
 - start in collision (slightly inside the inflation): the path begins with a straight escape
   from the start to the nearest free cell centre, ``start_escaped`` is set (a start in a free
   cell but within res/4 of a blocked one is moved to its cell centre without a flag);
-- goal in collision (or outside the grid): it snaps to the nearest free cell reachable from
-  the (escaped) start, if one lies within ``goal_snap_radius``; ``goal_snapped`` is set;
-- goal free but in another free component than the start (walled off): "no_path".
+- goal in collision (or outside the grid), or free but in another free component than the
+  start (walled off: behind furniture, across a wall): it snaps to the nearest free cell
+  reachable from the (escaped) start, if one lies within ``goal_snap_radius``;
+  ``goal_snapped`` is set; else "no_path".
 Unknown cells are the caller's choice; see `wmnav_plan.planning.gridmap` (recommended:
 unknown = free for exploration goals, and replan).
 
@@ -71,7 +72,8 @@ class PlannerConfig:
     """Largest spacing of validity checks along a motion, metres; effectively
     min(this, res/2) so that the exactness argument of `GridMap.safe_fine` holds."""
     goal_snap_radius: float = 1.0
-    """Largest distance a goal in collision may be moved to a reachable free cell, metres."""
+    """Largest distance a goal in collision (or walled off) may be moved to a reachable free
+    cell, metres."""
     start_escape_radius: float = 0.5
     """Largest distance a start in collision may be moved to a free cell, metres."""
     seed: int | None = 1
@@ -189,18 +191,18 @@ class OMPLPlanner:
         snapped = False
         gi, gj = grid.to_cell(*g)
         goal_in = grid.in_bounds(gi, gj)
-        if goal_in and not grid.blocked[gi, gj] and comps[gi, gj] != comp:
-            return fail("no_path", f"goal {_xy(g)} is free but walled off from the start")
-        if not (goal_in and grid.safe_points(g[None])[0]):
+        walled = goal_in and not grid.blocked[gi, gj] and comps[gi, gj] != comp
+        if walled or not (goal_in and grid.safe_points(g[None])[0]):
             cell = grid.nearest_free_cell(*g, mask=comps == comp)
             if cell is None:
                 return fail("no_path", "no free cell is reachable from the start")
             new_g = np.asarray(grid.to_world(*cell))
             d = float(np.hypot(*(new_g - g)))
             if d > cfg.goal_snap_radius:
-                return fail("no_path", f"goal is {d:.3f} m from the nearest reachable free cell "
+                what = f"goal {_xy(g)} is free but walled off from the start; it" if walled else "goal"
+                return fail("no_path", f"{what} is {d:.3f} m from the nearest reachable free cell "
                             f"(snap radius {cfg.goal_snap_radius} m)")
-            snapped = not (goal_in and not grid.blocked[gi, gj])  # else only nudged off a cell edge
+            snapped = walled or not (goal_in and not grid.blocked[gi, gj])  # else only nudged off a cell edge
             g = new_g
         goal_used = (float(g[0]), float(g[1]))
 

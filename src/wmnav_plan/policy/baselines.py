@@ -92,16 +92,14 @@ class _Base:
         self.approaching = None
         target = self.goals.target
         facing = None
-        if target is not None and math.hypot(target.point[0] - pose.x, target.point[1] - pose.y) <= gcfg.verify_distance:
+        if target is not None and math.hypot(target.point[0] - pose.x, target.point[1] - pose.y) <= self.goals.look_distance(target):
             facing = facing_view([v.yaw_offset for v in pano.views], pose, target.point)
         if self.detector == "semantic":
             located = semantic_views(pano, pose, self.goal, self.semantic)
             rec.goal_views = sorted(located)
             for xy in located.values():
                 self.goals.add(xy, self.k, seen_from=(pose.x, pose.y))
-            near = target is not None and math.hypot(target.point[0] - pose.x,
-                                                     target.point[1] - pose.y) < gcfg.blind_distance
-            if facing is not None and facing not in located and not near:
+            if facing is not None and facing not in located and not self.goals.near_blind(pose):
                 v = pano.views[facing]
                 self.goals.reject_in_view(pose, v.yaw_offset, 0.5 * math.radians(v.spec.hfov_deg),
                                           self.semantic.max_range)
@@ -132,11 +130,13 @@ class _Base:
         view = pano.views[i]
         nav = compute_navigability(view, self.navigability)
         point, chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
-        if chosen is None and cands:
+        if chosen is None and cands and not self.goals.near_blind(pose):
             self.goals.reject_in_view(pose, view.yaw_offset, 0.5 * math.radians(view.spec.hfov_deg),
                                       view.spec.max_depth + self.goal_config.merge_radius)
         elif point is not None:
-            self.goals.add(point, self.k, seen_from=(pose.x, pose.y))
+            low = rec.goal_low if rec.goal_located_by == "box" else None
+            self.goals.add(point, self.k, seen_from=(pose.x, pose.y),
+                           blind_range=0.0 if low is None else view.spec.out_of_view_below(low))
 
 
 @dataclass(frozen=True)

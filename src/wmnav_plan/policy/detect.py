@@ -97,13 +97,27 @@ BOX_NEAR_PERCENTILE = 25.0
 far part of a box holds the object's back and what shows behind it)."""
 
 
+BOX_LOW_PERCENTILE = 10.0
+"""The height of a boxed object's lower edge: this percentile of its points' heights."""
+
+
+@dataclass(frozen=True)
+class BoxFix:
+    """Where a VLM's box puts the object."""
+
+    point: tuple[float, float]
+    """World (x, y) of the object's near side, metres."""
+    low: float
+    """Height of its lower edge above the floor, metres (BOX_LOW_PERCENTILE of its points)."""
+
+
 def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], scale: int,
-              min_points: int = 4) -> tuple[float, float] | None:
-    """World (x, y) of the object in a VLM's box (left, top, right, bottom on a 0..scale grid
-    of the image): the median of the depth points of the box's pixels that lie within its
-    BOX_NEAR_PERCENTILE-th percentile of range from the robot. None with fewer than
-    `min_points` depth returns in the box (all beyond the depth limit, or nearer than its
-    minimum)."""
+              min_points: int = 4) -> BoxFix | None:
+    """Where the object in a VLM's box (left, top, right, bottom on a 0..scale grid of the
+    image) is: the median of the depth points of the box's pixels that lie within its
+    BOX_NEAR_PERCENTILE-th percentile of range from the robot, and the height of its lower
+    edge. None with fewer than `min_points` depth returns in the box (all beyond the depth
+    limit, or nearer than its minimum)."""
     h, w = view.depth.shape
     u0, v0 = int(box[0] * w / scale), int(box[1] * h / scale)
     u1, v1 = max(u0 + 1, int(math.ceil(box[2] * w / scale))), max(v0 + 1, int(math.ceil(box[3] * h / scale)))
@@ -111,11 +125,10 @@ def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], sc
     inside = pts.hit & (pts.u >= u0) & (pts.u < u1) & (pts.v >= v0) & (pts.v < v1)
     if inside.sum() < min_points:
         return None
-    xy = pts.world[inside, :2]
-    rng = np.hypot(xy[:, 0] - pose.x, xy[:, 1] - pose.y)
-    near = xy[rng <= np.percentile(rng, BOX_NEAR_PERCENTILE)]
-    p = np.median(near, axis=0)
-    return float(p[0]), float(p[1])
+    xyz = pts.world[inside]
+    rng = np.hypot(xyz[:, 0] - pose.x, xyz[:, 1] - pose.y)
+    p = np.median(xyz[rng <= np.percentile(rng, BOX_NEAR_PERCENTILE), :2], axis=0)
+    return BoxFix((float(p[0]), float(p[1])), float(np.percentile(xyz[:, 2], BOX_LOW_PERCENTILE)))
 
 
 def vlm_locate(vlm, rec, proposer: ActionProposer, view: CameraView, nav, pose: Pose2D,
@@ -127,6 +140,7 @@ def vlm_locate(vlm, rec, proposer: ActionProposer, view: CameraView, nav, pose: 
     meets the first obstacle: for a goal behind furniture, the furniture's front, short of the
     goal by the furniture's depth) when that lies at the box (or there is no box); else None
     with the candidate given (the goal is there, but not located this time)."""
+    rec.goal_located_by, rec.goal_low = "", None
     cands = proposer.propose_goal(nav, view, pose)
     if not cands:
         return None, None, cands
@@ -138,11 +152,12 @@ def vlm_locate(vlm, rec, proposer: ActionProposer, view: CameraView, nav, pose: 
     chosen = next((c for c in cands if c.number == act.action), None)
     if chosen is None:
         return None, None, cands
-    point = box_point(view, pose, act.box, BOX_SCALE) if act.box is not None else None
+    fix = box_point(view, pose, act.box, BOX_SCALE) if act.box is not None else None
     rec.goal_box = list(act.box) if act.box is not None else None
-    if point is not None:
+    if fix is not None:
         rec.goal_located_by = "box"
-        return point, chosen, cands
+        rec.goal_low = fix.low
+        return fix.point, chosen, cands
     if act.box is not None and not _near_box(chosen, act.box, view):
         return None, chosen, cands  # the goal is boxed away from every marker and out of depth range
     rec.goal_located_by = "marker"

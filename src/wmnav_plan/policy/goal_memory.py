@@ -8,7 +8,8 @@ stay two clusters, where one running mean would put the goal between them). The 
 cluster confirmed most recently (ties: more sightings). Evidence the goal-stage VLM does not
 confirm is dropped: `reject_in_view` removes every cluster the robot is looking at (within
 the view's field of view and range) when the VLM says the goal is not really there, and a
-cluster the robot has failed to get close to `max_failed_approaches` times is dropped too.
+cluster the robot has failed to get close to `max_failed_approaches` times is dropped too, and
+later sightings there are ignored (given up: out of reach).
 
 Stop rule: stop only inside the success region - within `success_distance - margin` of the
 target's point (its sightings lie on the object's floor line, so this is the distance to the
@@ -18,7 +19,9 @@ from afar is approached to `standoff` metres, where the camera still sees the fl
 base, and looked at again (GoalVLM on the view facing it, or the camera detector), so a
 point located wrongly from across a room is corrected or dropped instead of stopped at.
 Closer than `blind_distance` the pitched camera cannot see the floor before the object, so no
-look there drops a target. Nothing stops outside the region.
+look there drops a target; an object whose lower edge is above the camera (a TV on a wall)
+leaves the top of the image within its `blind_range`, so it is looked at from beyond that and
+not dropped within it. Nothing stops outside the region.
 """
 
 from __future__ import annotations
@@ -54,6 +57,10 @@ class GoalMemoryConfig:
     blind_distance: float = 1.0
     """Closer than this, a look that does not find the goal does not drop the target (the
     floor before it is out of view), metres."""
+    blind_margin: float = 0.4
+    """A target whose lower edge is above the camera (a TV on a wall) leaves the top of the
+    image within some range of it (its `blind_range`): it is looked at again from this much
+    beyond that range, and a look from within it does not drop it, metres."""
     min_range: float = 0.5
     """Sighting ranges below this count as this in the 1 / range^2 weights, metres."""
     los_clearance: float = 0.3
@@ -80,6 +87,9 @@ class GoalCluster:
     """Decision step of the latest sighting."""
     failed_approaches: int = 0
     """Approaches that ended outside the stop distance."""
+    blind_range: float = 0.0
+    """Within this range the object is out of the camera's view (above the image's top edge:
+    CameraSpec.out_of_view_below of its lower edge's height), metres; 0 when unknown or low."""
 
     @property
     def best_range(self) -> float:
@@ -103,11 +113,19 @@ class GoalMemory:
         self._next_id = 0
         self.dropped = 0
         """Clusters dropped so far (rejected or given up)."""
+        self.given_up: list[tuple[float, float]] = []
+        """Points of clusters given up after max_failed_approaches: sightings within
+        merge_radius of one are ignored (the object is there, but out of reach from every
+        side tried; re-adding it would send the robot back to it forever)."""
 
-    def add(self, point: tuple[float, float], step: int, seen_from: tuple[float, float] | None = None) -> GoalCluster:
+    def add(self, point: tuple[float, float], step: int, seen_from: tuple[float, float] | None = None,
+            blind_range: float = 0.0) -> GoalCluster | None:
         """Record a sighting (made with the robot at `seen_from`, if given: it sets the
-        sighting's weight); returns the cluster it joined or started."""
+        sighting's weight; `blind_range`: see GoalCluster); returns the cluster it joined or
+        started, or None for a sighting at a given-up cluster (ignored)."""
         x, y = float(point[0]), float(point[1])
+        if self.is_given_up((x, y)):
+            return None
         rng = math.hypot(x - seen_from[0], y - seen_from[1]) if seen_from is not None else 1.0
         weight = 1.0 / max(rng, self.config.min_range) ** 2
         best, best_d = None, math.inf
@@ -123,7 +141,22 @@ class GoalMemory:
         best.points.append((x, y))
         best.weights.append(weight)
         best.last_step = step
+        best.blind_range = max(best.blind_range, float(blind_range))
         return best
+
+    def look_distance(self, cluster: GoalCluster) -> float:
+        """Within this distance the target is looked at again, and a sighting from within it
+        is "close" (needed to stop): verify_distance, or more for a high object."""
+        return max(self.config.verify_distance, cluster.blind_range + self.config.blind_margin)
+
+    def blind(self, cluster: GoalCluster) -> float:
+        """Closer than this to the cluster, a look that misses it does not drop it."""
+        return max(self.config.blind_distance, cluster.blind_range)
+
+    def near_blind(self, pose: Pose2D) -> bool:
+        """Whether the robot is within `blind` of the target."""
+        t = self.target
+        return t is not None and math.hypot(t.point[0] - pose.x, t.point[1] - pose.y) < self.blind(t)
 
     @property
     def target(self) -> GoalCluster | None:
@@ -145,16 +178,19 @@ class GoalMemory:
         """Drop the clusters inside a view (robot at `pose`, view at robot-frame `bearing`,
         half field of view and range in radians/metres) that the VLM did not confirm;
         returns how many were dropped."""
-        gone = []
-        for c in self.clusters:
-            cx, cy = c.point
-            d = math.hypot(cx - pose.x, cy - pose.y)
-            a = wrap_angle(math.atan2(cy - pose.y, cx - pose.x) - pose.yaw - bearing)
-            if d <= max_range and abs(a) <= half_fov:
-                gone.append(c)
+        gone = [c for c in self.clusters if _in_view(c.point, pose, bearing, half_fov, max_range)]
         for c in gone:
             self.drop(c)
         return len(gone)
+
+    def is_given_up(self, point: tuple[float, float]) -> bool:
+        """Whether `point` lies within merge_radius of a given-up cluster."""
+        return any(math.hypot(gx - point[0], gy - point[1]) <= self.config.merge_radius for gx, gy in self.given_up)
+
+    def given_up_in_view(self, pose: Pose2D, bearing: float, half_fov: float, max_range: float) -> bool:
+        """Whether a given-up cluster lies inside a view (as reject_in_view): a goal seen that
+        way is probably the one out of reach."""
+        return any(_in_view(p, pose, bearing, half_fov, max_range) for p in self.given_up)
 
     def approach_ended(self, cluster_id: int | None, start_distance: float, pose: Pose2D) -> None:
         """Judge the approach to `cluster_id` that started `start_distance` from it and ended
@@ -170,9 +206,16 @@ class GoalMemory:
         """Count a failed approach; drops the cluster (returns True) at the limit."""
         cluster.failed_approaches += 1
         if cluster.failed_approaches >= self.config.max_failed_approaches:
+            self.given_up.append(cluster.point)
             self.drop(cluster)
             return True
         return False
+
+
+def _in_view(point: tuple[float, float], pose: Pose2D, bearing: float, half_fov: float, max_range: float) -> bool:
+    d = math.hypot(point[0] - pose.x, point[1] - pose.y)
+    a = wrap_angle(math.atan2(point[1] - pose.y, point[0] - pose.x) - pose.yaw - bearing)
+    return d <= max_range and abs(a) <= half_fov
 
 
 def approach_move(memory: GoalMemory, pose: Pose2D) -> tuple[float, float, float] | None:
@@ -184,8 +227,8 @@ def approach_move(memory: GoalMemory, pose: Pose2D) -> tuple[float, float, float
     gx, gy = t.point
     d = math.hypot(gx - pose.x, gy - pose.y)
     theta = wrap_angle(math.atan2(gy - pose.y, gx - pose.x) - pose.yaw)
-    if t.best_range > memory.config.verify_distance:
-        return max(0.0, d - memory.config.standoff), theta, d
+    if t.best_range > memory.look_distance(t):
+        return max(0.0, d - max(memory.config.standoff, t.blind_range + memory.config.blind_margin)), theta, d
     return d, theta, d
 
 
@@ -234,7 +277,7 @@ def in_success_region(memory: GoalMemory, pose: Pose2D, occupancy) -> bool:
     if t is None:
         return False
     cfg = memory.config
-    if t.best_range > cfg.verify_distance:
+    if t.best_range > memory.look_distance(t):
         return False
     gx, gy = t.point
     if math.hypot(gx - pose.x, gy - pose.y) > cfg.stop_distance:

@@ -51,6 +51,9 @@ class StepRecord:
     """The target goal cluster's point, world metres (estimated frame)."""
     goal_box: list[int] | None = None
     """GoalVLM's box around the goal (left, top, right, bottom, 0..1000), when it gave one."""
+    goal_low: float | None = None
+    """Height of the boxed goal's lower edge above the floor, metres (with goal_located_by
+    "box")."""
     goal_located_by: str = ""
     """How this step's goal sighting was located: "box" (the box's depth), "marker" (the
     chosen marker's end point), "camera" (the semantic detector) or "" (none)."""

@@ -250,7 +250,7 @@ class WMNavAgent:
         if target is None:
             return False
         gx, gy = target.point
-        if math.hypot(gx - pose.x, gy - pose.y) > gcfg.verify_distance:
+        if math.hypot(gx - pose.x, gy - pose.y) > self.goals.look_distance(target):
             return False
         i = facing_view([v.yaw_offset for v in pano.views], pose, (gx, gy))
         rec.stage, rec.goal_flag = "goal", True
@@ -285,10 +285,14 @@ class WMNavAgent:
         pose = self.stack.pose
         located: dict[int, tuple[float, float]] = {}
         if cfg.detector == "semantic":
-            located = semantic_views(pano, pose, self.goal, cfg.semantic_detector)
+            located = {i: xy for i, xy in semantic_views(pano, pose, self.goal, cfg.semantic_detector).items()
+                       if not self.goals.is_given_up(xy)}
             rec.goal_views = sorted(located)
-        else:
-            rec.goal_views = [i for i, s in enumerate(scores) if s >= cfg.cvm.goal_score]
+        else:  # a view that shows a goal given up as out of reach is not a goal view
+            rec.goal_views = [i for i, s in enumerate(scores) if s >= cfg.cvm.goal_score
+                              and not self.goals.given_up_in_view(pose, pano.views[i].yaw_offset,
+                                                                  0.5 * math.radians(pano.views[i].spec.hfov_deg),
+                                                                  pano.views[i].spec.max_depth + cfg.goal.merge_radius)]
         free = np.array([bool(np.any(n.bin_free > 0)) for n in navs])
         frontier = np.zeros(len(scores))
         if cfg.memory == "cvm":
@@ -354,27 +358,31 @@ class WMNavAgent:
 
     def _goal_stage(self, rec: StepRecord, view: CameraView, nav, located: tuple[float, float] | None) -> None:
         """Locate the goal in `view` into the goal clusters. GoalVLM's "not really there" (a
-        reply of 0 with markers offered), or the camera detector seeing nothing there from
+        reply of 0 with markers offered), or the camera detector seeing nothing there, from
         beyond blind_distance of the target, drops the clusters in that view and clears the
-        flag; no markers to offer (no floor in view) decides nothing."""
+        flag (closer, the pitched camera may not show the object: a TV on a wall is above
+        its view); no markers to offer (no floor in view) decides nothing."""
         pose, gcfg = self.stack.pose, self.config.goal
         half = 0.5 * math.radians(view.spec.hfov_deg)
         if self.config.detector == "semantic":
             point = located
             rec.goal_located_by = "camera" if point is not None else ""
-            t = self.goals.target
-            near = t is not None and math.hypot(t.point[0] - pose.x, t.point[1] - pose.y) < gcfg.blind_distance
-            if point is None and not near:
+            if point is None and not self.goals.near_blind(pose):
                 self.goals.reject_in_view(pose, view.yaw_offset, half, self.config.semantic_detector.max_range)
         else:
             point, chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
             rec.candidates = [_cand(c) for c in cands]
-            if chosen is None and cands:
+            if chosen is None and cands and not self.goals.near_blind(pose):
                 self.goals.reject_in_view(pose, view.yaw_offset, half, view.spec.max_depth + gcfg.merge_radius)
         if point is None:
             self.goal_flag = rec.goal_flag = False
             return
-        cluster = self.goals.add(point, self.k, seen_from=(pose.x, pose.y))
+        low = rec.goal_low if rec.goal_located_by == "box" else None
+        cluster = self.goals.add(point, self.k, seen_from=(pose.x, pose.y),
+                                 blind_range=0.0 if low is None else view.spec.out_of_view_below(low))
+        if cluster is None:  # at a goal given up as out of reach
+            self.goal_flag = rec.goal_flag = False
+            return
         self.cvm.reset_disc(*cluster.point)
 
     def _approach(self, rec: StepRecord) -> PolarAction | None:
