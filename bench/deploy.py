@@ -75,6 +75,7 @@ def episodes(n: int, steps: int, size: str, work: Path) -> dict:
         m = meta["metrics"]
         dep = m["deploy"]
         first_cmd = dep["base"].get("startup_to_first_command_s")
+        first_abs = dep["base"].get("first_command_monotonic_s")  # same clock as ours (one host)
         lock_out = work / f"run_{seed}"
         subprocess.run(cli("run", "--seed", str(seed), "--size", size, "--steps", str(steps), "--out", str(lock_out)),
                        cwd=ROOT, capture_output=True, text=True, check=True)
@@ -90,7 +91,7 @@ def episodes(n: int, steps: int, size: str, work: Path) -> dict:
             "mpc_ms_median_per_step": [e.get("mpc_ms") for e in mpc if e.get("mpc_ms")],
             "brain_peak_rss_mb": brain_rss, "base_peak_rss_mb": base_rss, "base_startup_s": base_start,
             "base_start_to_first_command_s": first_cmd, "brain_start_to_first_command_s":
-                None if first_cmd is None else first_cmd - (t1 - t0),
+                None if first_abs is None else first_abs - t1,
         })
         r = rows[-1]
         print(f"  seed {seed} {r['goal']}: deploy {'S' if r['deploy_success'] else 'F'} ({r['deploy_steps']} steps, "

@@ -490,5 +490,6 @@ class BaseServer:
                 "period_ms": pct(st), "busy_ms": pct(np.array(self.busy_ms)), "command_gap_ms": pct(arr),
                 "startup_to_first_command_s": None if self.first_command is None
                 else self.first_command - self.t_started,
+                "first_command_monotonic_s": self.first_command,  # this host's CLOCK_MONOTONIC
                 "watchdog": self.watchdog.summary(), "time": self.hw.time,
                 "auth": self.security.stats() if self.security is not None else {"curve": False}}
