@@ -363,6 +363,8 @@ def test_a_goal_box_is_located_by_its_depth_not_by_the_marker_in_front_of_it():
     ahead = (x - pose.x) * math.cos(pose.yaw) + (y - pose.y) * math.sin(pose.yaw)
     assert ahead == pytest.approx(2.5, abs=0.1)
     assert box_point(view, pose, (0, 990, 5, 1000), 1000) is None  # too few depth returns
+    close = make_view(SPEC, 0.0, boxes=((0.3, -0.8, 0.6, 0.8, 2.0),))  # closer than the 0.5 m minimum
+    assert box_point(close, pose, (300, 50, 700, 300), 1000) is None  # its range is unknown
     open_top = make_view(SPEC, 0.0, boxes=((1.0, -0.8, 1.8, 0.8, 0.8),))  # the sofa alone: no depth above it
     for box, expect in (([300, 50, 700, 300], "box"), ([0, 0, 0, 0], "marker"), ([0, 0, 40, 40], None)):
         if expect is None:

@@ -117,13 +117,15 @@ def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], sc
     image) is: the median of the depth points of the box's pixels that lie within its
     BOX_NEAR_PERCENTILE-th percentile of range from the robot, and the height of its lower
     edge. None with fewer than `min_points` depth returns in the box (all beyond the depth
-    limit, or nearer than its minimum)."""
+    limit, or nearer than its minimum), or fewer returns than pixels nearer than the depth
+    range's minimum (their true range is unknown: the object may be anywhere closer)."""
     h, w = view.depth.shape
     u0, v0 = int(box[0] * w / scale), int(box[1] * h / scale)
     u1, v1 = max(u0 + 1, int(math.ceil(box[2] * w / scale))), max(v0 + 1, int(math.ceil(box[3] * h / scale)))
     pts = unproject(view, pose)
     inside = pts.hit & (pts.u >= u0) & (pts.u < u1) & (pts.v >= v0) & (pts.v < v1)
-    if inside.sum() < min_points:
+    too_near = view.depth[v0:v1, u0:u1] <= view.spec.min_depth + 1e-3
+    if inside.sum() < max(min_points, too_near.sum()):  # mostly nearer than the depth range: unknown
         return None
     xyz = pts.world[inside]
     rng = np.hypot(xyz[:, 0] - pose.x, xyz[:, 1] - pose.y)
