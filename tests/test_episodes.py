@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import gzip
 import json
 import math
@@ -225,9 +224,7 @@ def test_other_houses_do_not_change_a_house_episodes(house):
 # -- CLI and loading ----------------------------------------------------------------------
 
 def _run(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser()
-    cli.add_arguments(parser)
-    return cli.run(parser.parse_args(argv))
+    return cli.main(argv)  # through `wmnav-plan episodes`, which prints a bad input's one line
 
 
 def test_cli_houses_byte_identical(house, tmp_path, capsys):
@@ -275,7 +272,7 @@ def test_cli_bad_input(house, tmp_path, capsys):
     for argv, needle in cases:
         assert _run(argv) == 2, argv
         line = _one_error_line(capsys)
-        assert needle in line and line.startswith("wmnav-plan episodes: error:"), line
+        assert needle in line and line.startswith("wmnav-plan episodes: "), line
     assert not Path(out).exists()
 
 

@@ -10,7 +10,6 @@ below load, with every episode's goals.)
 
 from __future__ import annotations
 
-import argparse
 import gzip
 import json
 import posixpath
@@ -36,9 +35,7 @@ AGENT_STATE_FIELDS = {"position", "rotation"}
 
 
 def _run(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser()
-    cli.add_arguments(parser)
-    return cli.run(parser.parse_args(argv))
+    return cli.main(argv)  # as `wmnav-plan episodes`: a bad input is one line and exit 2
 
 
 def check_habitat_objectnav(d: dict) -> int:

@@ -8,6 +8,10 @@ from __future__ import annotations
 class UserError(ValueError):
     """A problem with the user's input; the message names the file, key or value and what is wrong."""
 
+    def line(self, prog: str) -> str:
+        """The one line a command prints for it: "PROG: message" with whitespace collapsed."""
+        return f"{prog}: {' '.join(str(self).split())}"
+
 
 class OutputError(UserError):
     """An output directory or file that cannot be written."""

@@ -6,7 +6,8 @@
 Generated houses use seeds derived from S (numpy SeedSequence(S), N 32-bit words) and get
 scene_id "gen:<seed>"; house files get their path relative to the output file. Bad input
 (a missing or malformed house file given by name, an unknown category, no reachable goal in
-any house, an unwritable output) prints one line to stderr and returns 2. A house that yields
+any house, an unwritable output) raises a UserError, which `wmnav-plan` (and `main` here)
+prints as one line on stderr, exit 2. A house that yields
 no episodes, a valid house the ProcTHOR importer rejects for having no reachable goal (named
 or found in a directory alike), any file found in a directory that cannot be loaded, or a
 seed the generator fails on, is skipped with a warning line and listed under the file's
@@ -22,15 +23,19 @@ from pathlib import Path
 
 import numpy as np
 
+from wmnav_plan.errors import UserError
 from wmnav_sim.house.io import load_house
 from wmnav_sim.house.model import GOAL_CATEGORIES, House, HouseError, NoReachableGoalError
 
 from .generate import EpisodeConfig, generate_episodes
 from .habitat_format import save_dataset
-from .model import EpisodeError
 from .scenes import file_scene_id, gen_scene_id, generated_house, house_files
 
 PROG = "wmnav-plan episodes"
+
+
+class EpisodesCommandError(UserError):
+    """A bad argument of the episodes command (an output path, a count, a seed)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,60 +56,50 @@ def house_seeds(seed: int, n: int) -> list[int]:
     return [int(s) for s in np.random.SeedSequence(seed).generate_state(n, dtype=np.uint32)]
 
 
-def _fail(msg: str) -> int:
-    print(f"{PROG}: error: {' '.join(str(msg).split())}", file=sys.stderr)
-    return 2
-
-
 def run(args: argparse.Namespace) -> int:
-    """Run the sub-command; 0 on success, 2 on bad input (one line on stderr)."""
+    """Run the sub-command; 0 on success. Bad input raises a UserError (HouseError,
+    EpisodeError or EpisodesCommandError), which `wmnav-plan` prints as one line (exit 2)."""
     out = Path(args.out)
     if not out.name.endswith(".json.gz"):
-        return _fail(f"{out}: output file must end in .json.gz")
+        raise EpisodesCommandError(f"{out}: output file must end in .json.gz")
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
-        return _fail(f"{out}: cannot write (directory {parent} does not exist)")
+        raise EpisodesCommandError(f"{out}: cannot write (directory {parent} does not exist)")
     if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
-        return _fail(f"{out}: cannot write (permission denied)")
+        raise EpisodesCommandError(f"{out}: cannot write (permission denied)")
     if args.generate is None and not args.houses:
-        return _fail("give --generate N and/or --houses PATH...")
+        raise EpisodesCommandError("give --generate N and/or --houses PATH...")
     if args.generate is not None and args.generate < 1:
-        return _fail(f"--generate must be >= 1, got {args.generate}")
+        raise EpisodesCommandError(f"--generate must be >= 1, got {args.generate}")
     if args.seed < 0:
-        return _fail(f"--seed must be >= 0, got {args.seed}")
-    try:
-        config = EpisodeConfig(per_house=args.per_house, seed=args.seed,
-                               categories=tuple(args.categories) if args.categories else None)
-    except EpisodeError as e:
-        return _fail(str(e))
+        raise EpisodesCommandError(f"--seed must be >= 0, got {args.seed}")
+    config = EpisodeConfig(per_house=args.per_house, seed=args.seed,
+                           categories=tuple(args.categories) if args.categories else None)
 
     houses: list[tuple[str, House]] = []
     unloadable: dict[str, str] = {}
-    try:
-        if args.generate is not None:
-            for s in house_seeds(args.seed, args.generate):
-                try:
-                    houses.append((gen_scene_id(s), generated_house(s)))
-                except HouseError as e:  # the generator gave up on this seed: not bad input
-                    unloadable[gen_scene_id(s)] = str(e)
-        for path, in_dir in house_files(args.houses or []):
+    if args.generate is not None:
+        for s in house_seeds(args.seed, args.generate):
             try:
-                houses.append((file_scene_id(path, out), load_house(path)))
-            except HouseError as e:
-                # a valid house without a reachable goal is skipped whether named or found in a
-                # directory (users glob); a missing or malformed file named on the command line is an error
-                if not in_dir and not isinstance(e, NoReachableGoalError):
-                    raise
-                unloadable[file_scene_id(path, out)] = str(e)
-        ds = generate_episodes(houses, config)
-    except (HouseError, EpisodeError) as e:
-        return _fail(str(e))
+                houses.append((gen_scene_id(s), generated_house(s)))
+            except HouseError as e:  # the generator gave up on this seed: not bad input
+                unloadable[gen_scene_id(s)] = str(e)
+    for path, in_dir in house_files(args.houses or []):
+        try:
+            houses.append((file_scene_id(path, out), load_house(path)))
+        except HouseError as e:
+            # a valid house without a reachable goal is skipped whether named or found in a
+            # directory (users glob); a missing or malformed file named on the command line is an error
+            if not in_dir and not isinstance(e, NoReachableGoalError):
+                raise
+            unloadable[file_scene_id(path, out)] = str(e)
+    ds = generate_episodes(houses, config)
     ds.skipped.update(unloadable)
 
     if not ds.episodes:
         first = next(iter(ds.skipped.items()), ("", "no episodes"))
-        return _fail(f"no reachable goal in any of the {len(houses) + len(unloadable)} house(s), nothing written "
-                     f"(first: {first[0]}: {first[1]})")
+        raise EpisodesCommandError(f"no reachable goal in any of the {len(houses) + len(unloadable)} house(s), "
+                                   f"nothing written (first: {first[0]}: {first[1]})")
     for scene_id, why in ds.skipped.items():
         print(f"{PROG}: warning: skipping {scene_id}: {why}", file=sys.stderr)
     ds.meta["command"] = {
@@ -114,10 +109,8 @@ def run(args: argparse.Namespace) -> int:
     }
     try:
         save_dataset(ds, out)
-    except EpisodeError as e:
-        return _fail(str(e))
     except OSError as e:
-        return _fail(f"{out}: cannot write ({e.strerror or e})")
+        raise EpisodesCommandError(f"{out}: cannot write ({e.strerror or e})") from None
     total = len(houses) + len(unloadable)
     print(f"wrote {len(ds.episodes)} episodes from {total - len(ds.skipped)} of {total} houses to {out}"
           + (f" ({len(ds.notes)} notes in its wmnav.notes)" if ds.notes else ""))
@@ -125,9 +118,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """As `wmnav-plan episodes ARGV`: a bad input's one line on stderr and exit code 2."""
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     add_arguments(parser)
-    return run(parser.parse_args(argv))
+    try:
+        return run(parser.parse_args(argv))
+    except UserError as e:
+        print(e.line(PROG), file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

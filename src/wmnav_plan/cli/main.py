@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(module.run(args))
     except UserError as e:
-        print(f"wmnav-plan {args.command}: {' '.join(str(e).split())}", file=sys.stderr)
+        print(e.line(f"wmnav-plan {args.command}"), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("wmnav-plan: interrupted", file=sys.stderr)
