@@ -52,7 +52,7 @@ class ContactProbe:
 def run(job) -> dict:
     global _ENV
     ep, house, size, steps, executor = job
-    from wmnav_plan.experiment.eval_runner import episode_seed
+    from wmnav_plan.experiment.sim_setup import episode_seed
     from wmnav_plan.experiment.sim_episode import EpisodeSpec, run_sim_episode
     from wmnav_plan.interfaces import CameraSpec
     from wmnav_plan.policy.presets import build_agent
@@ -79,7 +79,7 @@ def run(job) -> dict:
         c["stage"] = stages[k] if stages else ""
     m = res.metrics
     return {"episode_id": ep.episode_id, "scene_id": ep.scene_id, "category": ep.object_category,
-            "success": bool(m["success"]), "collisions": int(m["collisions"]), "failure_cause": str(m["failure_cause"]),
+            "success": bool(m["success"]), "spl": float(m["spl"]), "collisions": int(m["collisions"]), "failure_cause": str(m["failure_cause"]),
             "contacts": probe.contacts, "wall_s": time.perf_counter() - t0}
 
 
@@ -113,7 +113,8 @@ def main(argv=None) -> int:
                 print(f"{row['episode_id']:>5s} {row['scene_id'][-24:]:24s} {row['collisions']} contacts: {where}", flush=True)
     contacts = [c for r in rows for c in r["contacts"]]
     print(f"{len(rows)} episodes: {sum(r['collisions'] for r in rows)} contacts in "
-          f"{sum(r['collisions'] > 0 for r in rows)} episodes; success {sum(r['success'] for r in rows)}")
+          f"{sum(r['collisions'] > 0 for r in rows)} episodes; success {sum(r['success'] for r in rows)}, "
+          f"SR {sum(r['success'] for r in rows) / max(1, len(rows)):.2f} SPL {sum(r['spl'] for r in rows) / max(1, len(rows)):.3f}")
     print("by routine:", dict(Counter(c["routine"] for c in contacts)))
     print("by stage:", dict(Counter(c["stage"] for c in contacts)))
     return 0

@@ -118,6 +118,29 @@ def test_collision_backs_off_and_replans():
     assert rep.reached  # the (fake) obstacle is gone after the back-off
 
 
+def test_back_off_reverses_only_as_far_as_the_map_shows_room_behind():
+    """The camera looks forward: a back-off sees behind only through the map. With a mapped
+    cabinet 0.35 m behind the robot's centre it reverses only until its footprint (inflation
+    radius) would reach it; with one 0.25 m behind it does not reverse at all; a cabinet in
+    front (the one just touched) does not stop it."""
+    radius = OccupancyConfig().inflation_radius
+    for gap, refused in ((0.35, False), (0.25, True)):
+        robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0), contact_at=0.02)
+        ex = make(robot, open_map([(-gap - 0.3, -0.5, -gap, 0.5)]))
+        cells = ex.occupancy.occupied_near(0.0, 0.0, 1.0)
+        nearest = float(np.min(np.hypot(cells[:, 0], cells[:, 1])))  # the cabinet's nearest cell centre
+        assert ex.reverse_room(0.15) == pytest.approx(max(nearest - radius, 0.0), abs=0.026)
+        rep = ex.execute(PolarAction(1.0, 0.0))
+        assert rep.collisions == 1
+        assert ("back_off_refused" in rep.recoveries) == refused and ("back_off" in rep.recoveries) != refused
+        min_x = min(e[1] for e in rep.executed)
+        assert min_x > -gap + RobotSpec().radius  # never reversed into it
+        assert rep.reached
+    front = make(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), open_map([(0.15, -0.5, 0.4, 0.5)]))
+    assert front.reverse_room(0.15) == pytest.approx(0.15)
+    assert make(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), open_map()).reverse_room(0.15) == pytest.approx(0.15)
+
+
 def test_stuck_backs_off_rotates_and_gives_up_after_replans():
     robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0), frozen=True)
     ex = make(robot, open_map(), max_replans=1, stuck_window_s=1.0)

@@ -109,6 +109,40 @@ def test_edge_pixel_bearing_and_clip_limits():
     assert np.all(pts.robot[far][:, 0] >= spec.max_depth - 1e-9)  # placed at max depth
 
 
+def test_near_readings_kept_at_min_depth_only_with_keep_near():
+    spec = CameraSpec(width=160, height=121, pitch_deg=0.0)
+    depth = np.full((121, 160), 3.0, np.float32)
+    depth[1, :] = spec.min_depth  # too close to measure
+    depth[2, :] = 0.0  # "no reading" of some drivers: never a near hit
+    view = CameraView(np.zeros((121, 160, 3), np.uint8), depth, 0.0, spec)
+    assert not unproject(view).near.any()
+    pts = unproject(view, keep_near=True)
+    near = pts.v == 1
+    assert near.sum() == 160 and np.array_equal(pts.near, near)
+    assert np.all(pts.hit[near]) and not np.any(pts.v == 2)
+    np.testing.assert_allclose(pts.robot[near][:, 0], spec.min_depth, atol=1e-9)  # z-depth = forward
+
+
+def test_a_wall_nearer_than_min_depth_is_marked_occupied():
+    """The robot 0.22 m from a wall (0.4 m from its centre): every reading of the wall is clamped
+    at min_depth. Dropped, they left the wall unknown (free for planning) in front of it; kept
+    as obstacles at min_depth, the cells ahead are blocked, the robot's own cell stays free."""
+    scene = Scene((-2.0, -2.0, 0.4, 2.0), [])
+    view = view_of(scene, SMALL, Pose2D(0.0, 0.0, 0.0))
+    wall = view.depth > 0
+    assert np.all(view.depth[wall][view.depth[wall] < 1.0] <= SMALL.min_depth + 1e-6)  # a near wall, clamped
+    old = omap(mark_near=False)
+    old.integrate(view, Pose2D(0.0, 0.0, 0.0))
+    assert not np.any(old.state[:, old.to_cell(0.3, 0.0)[1]:old.to_cell(0.7, 0.0)[1]] == OCCUPIED)
+    assert old.is_free(0.3, 0.0, unknown_is_free=True)
+    m = omap()
+    m.integrate(view, Pose2D(0.0, 0.0, 0.0))
+    for y in (-0.2, 0.0, 0.2):
+        assert _first_occupied_x(m, y, 0.2) == pytest.approx(0.5, abs=0.1), y
+        assert not m.is_free(0.3, y, unknown_is_free=True)
+    assert m.is_free(0.0, 0.0) and m.is_free(-0.3, 0.0, unknown_is_free=True)
+
+
 def test_rendered_floor_unprojects_to_zero_height():
     spec = CameraSpec(width=64, height=48)
     pose = Pose2D(0.3, 0.2, -2.0)

@@ -73,6 +73,11 @@ class ExecutorConfig:
     heading, degrees (None = never; see the module docstring)."""
     turn_first_lookahead: float = 0.3
     """The path's initial direction is towards its first point this far from the robot, metres."""
+    back_off_distance: float = 0.15
+    """How far a recovery reverses at most, metres (less when the map shows an obstacle behind)."""
+    back_off_min: float = 0.03
+    """A back-off with less room than this behind is not made (counted as "back_off_refused"),
+    metres."""
 
 
 class OptimisingExecutor:
@@ -118,9 +123,9 @@ class OptimisingExecutor:
             if outcome in ("reached", "no_path", "solver_failure", "timeout"):
                 break
             if outcome == "collision":
-                d.back_off(rep)
+                self._back_off(rep)
             elif outcome == "stuck":
-                d.back_off(rep)
+                self._back_off(rep)
                 d.rotate_by(rep, math.pi / 4)
                 rep.recoveries.append("rotate")
             self._look(rep)  # "blocked" or after a recovery: see again, then replan
@@ -140,7 +145,38 @@ class OptimisingExecutor:
         rep.wall_s = time.perf_counter() - t_wall
         return rep
 
+    def reverse_room(self, distance: float) -> float:
+        """How far the robot may reverse (up to `distance`, metres) along its heading without
+        its footprint (the map's inflation radius) closing on an occupied cell of the map: the
+        camera looks forward, so the map is all a back-off can see behind. Obstacles already
+        inside the footprint (the one just touched in front) block only if reversing nears them."""
+        occ, p = self.occupancy, self.driver.pose
+        radius = occ.config.inflation_radius
+        cells = occ.occupied_near(p.x, p.y, distance + radius)
+        if len(cells) == 0:
+            return distance
+        step = 0.5 * occ.resolution
+        back = -np.array([math.cos(p.yaw), math.sin(p.yaw)])
+        prev = np.hypot(cells[:, 0] - p.x, cells[:, 1] - p.y)
+        room = 0.0
+        for k in range(1, int(math.ceil(distance / step)) + 1):
+            s = min(k * step, distance)
+            dist = np.hypot(cells[:, 0] - (p.x + s * back[0]), cells[:, 1] - (p.y + s * back[1]))
+            if np.any((dist < radius) & (dist < prev - 1e-9)):
+                break
+            room, prev = s, dist
+        return room
+
     # ---------------------------------------------------------------- internal
+    def _back_off(self, rep: ExecutionReport) -> None:
+        """The recovery's reverse, as far as the map shows room behind (see reverse_room)."""
+        room = self.reverse_room(self.config.back_off_distance)
+        if room < self.config.back_off_min:
+            self.driver.stop(rep)
+            rep.recoveries.append("back_off_refused")
+            return
+        self.driver.back_off(rep, distance=room)
+
     def _look(self, rep: ExecutionReport) -> None:
         try:
             view = self.driver.robot.capture(0.0)

@@ -9,8 +9,10 @@ d * ((u - cx)/fx, (v - cy)/fy, 1) in the optical frame (x right, y down, z forwa
 
 Clip limits (Habitat convention: readings are clamped, not zeroed): depth >= max_depth - eps
 means no surface within range (a "far" ray: kept, placed at max_depth, for free space only);
-depth <= min_depth + eps means something too close to measure (dropped); non-finite depth is
-dropped, except +inf which counts as far.
+depth <= min_depth + eps means something too close to measure: dropped, or with `keep_near`
+kept as a hit at min_depth (flagged `near`: the surface is on that ray no farther than that
+point; a 0, which some drivers send for "no reading", is still dropped); non-finite depth
+is dropped, except +inf which counts as far.
 """
 
 from __future__ import annotations
@@ -42,6 +44,8 @@ class DepthPoints:
     """float (3,) optical centre in the robot frame, metres."""
     camera_world: np.ndarray | None
     """float (3,) optical centre in the world frame, metres; None without a pose."""
+    near: np.ndarray
+    """bool (N,): a reading clamped at min_depth (kept only with keep_near; also a hit)."""
 
 
 def camera_rotation(spec: CameraSpec, yaw_offset: float) -> np.ndarray:
@@ -90,11 +94,12 @@ def camera_position_world(spec: CameraSpec, pose: Pose2D) -> np.ndarray:
 
 
 def unproject(view: CameraView, pose: Pose2D | None = None, stride: int = 1,
-              eps: float = 1e-3) -> DepthPoints:
+              eps: float = 1e-3, keep_near: bool = False) -> DepthPoints:
     """Unproject a view's depth into robot-frame (and, given the robot pose at capture,
     world-frame) points; see the module docstring for the clip-limit handling.
 
-    stride: use every stride-th pixel in u and v. eps: tolerance at the clip limits, metres."""
+    stride: use every stride-th pixel in u and v. eps: tolerance at the clip limits, metres.
+    keep_near: keep readings clamped at min_depth, as hits at min_depth flagged `near`."""
     spec = view.spec
     depth = np.asarray(view.depth)
     if depth.shape != (spec.height, spec.width):
@@ -104,8 +109,10 @@ def unproject(view: CameraView, pose: Pose2D | None = None, stride: int = 1,
     d = depth[::stride, ::stride].ravel().astype(np.float64)
     far = (d >= spec.max_depth - eps) | (d == np.inf)
     hit = np.isfinite(d) & (d > spec.min_depth + eps) & ~far
+    near = np.isfinite(d) & (d > 0.0) & (d <= spec.min_depth + eps) if keep_near else np.zeros(d.shape, bool)
+    hit |= near
     keep = np.flatnonzero(hit | far)  # integer gathers: much faster than boolean on (N, 3)
-    d = np.where(far, spec.max_depth, d)[keep]
+    d = np.where(far, spec.max_depth, np.where(near, spec.min_depth, d))[keep]
     cam_r = np.array([0.0, 0.0, spec.height_m])
     pts_r = np.take(_robot_rays(spec, stride, float(view.yaw_offset)), keep, axis=0) * d[:, None] + cam_r
     pts_w = cam_w = None
@@ -117,7 +124,7 @@ def unproject(view: CameraView, pose: Pose2D | None = None, stride: int = 1,
         pts_w[:, 2] = pts_r[:, 2]
         cam_w = camera_position_world(spec, pose)
     return DepthPoints(robot=pts_r, world=pts_w, hit=hit[keep], u=u[keep], v=v[keep],
-                       camera_robot=cam_r, camera_world=cam_w)
+                       camera_robot=cam_r, camera_world=cam_w, near=near[keep])
 
 
 def join_neighbours(points: np.ndarray, u: np.ndarray, v: np.ndarray, stride: int, max_gap: float,

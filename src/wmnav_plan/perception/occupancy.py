@@ -6,7 +6,8 @@ along +x, has its centre at origin + ((j + 0.5) res, (i + 0.5) res), world frame
 Evidence per view (points from perception.depth, z measured from the floor):
 - obstacle: a surface point with z in [obstacle_min_height, obstacle_max_height] (things the
   robot would hit), or below -floor_tolerance (a drop), within max_range of the camera; the
-  points of neighbouring pixels closer than surface_gap are joined (grazing surfaces);
+  points of neighbouring pixels closer than surface_gap are joined (grazing surfaces); a
+  reading clamped at the camera's min_depth is such a point at min_depth (mark_near);
 - free: along each ray's 2-D projection, the stretch where the ray runs at a height in
   [-floor_tolerance, free_max_height], up to its end (half a cell short of an obstacle hit).
   With the default free_max_height (= obstacle_min_height) a ray only clears cells where it
@@ -67,6 +68,10 @@ class OccupancyConfig:
     """Highest obstacle point (the robot's height + 0.1 m margin), metres."""
     mark_drops: bool = True
     """Points below -floor_tolerance (a hole or stairs down) mark obstacles."""
+    mark_near: bool = True
+    """Readings clamped at the camera's min_depth count as obstacle points at min_depth on
+    their ray (perception.depth keep_near): the surface is no farther than that. Dropped, a
+    wall or a cabinet nearer than min_depth left no trace and the planner drove into it."""
     free_max_height: float = 0.1
     """Ray stretches at or below this height (and above -floor_tolerance) carve free space,
     metres."""
@@ -250,6 +255,20 @@ class OccupancyMap(Gridded):
             return True
         return bool(np.any(self._state[ii, jj] == UNKNOWN))
 
+    def occupied_near(self, x: float, y: float, radius: float) -> np.ndarray:
+        """(N, 2) world centres of the occupied cells within `radius` metres of (x, y)
+        (none before the first view; cells off the map are not occupied)."""
+        if self._frame is None:
+            return np.zeros((0, 2))
+        di, dj = _disc_offsets(max(radius, 0.0) / self.resolution)
+        i0, j0 = self.to_cell(x, y)
+        ii, jj = i0 + di, j0 + dj
+        h, w = self.shape
+        inb = (ii >= 0) & (ii < h) & (jj >= 0) & (jj < w)
+        ii, jj = ii[inb], jj[inb]
+        occ = self._state[ii, jj] == OCCUPIED
+        return np.column_stack(self.frame.centres(ii[occ], jj[occ]))
+
     def snapshot(self) -> OccupancySnapshot:
         return OccupancySnapshot(self.origin, self.resolution, self._state.copy(), self._inflated.copy(),
                                  self._explored.copy(), self._logodds.copy())
@@ -298,7 +317,7 @@ class OccupancyMap(Gridded):
     def integrate(self, view: CameraView, pose: Pose2D) -> None:
         """Add one depth view taken with the robot at `pose` (world frame)."""
         cfg, res = self.config, self.config.resolution
-        pts = unproject(view, pose, stride=cfg.stride, eps=cfg.depth_eps)
+        pts = unproject(view, pose, stride=cfg.stride, eps=cfg.depth_eps, keep_near=cfg.mark_near)
         assert pts.world is not None and pts.camera_world is not None
         cam = pts.camera_world
         reach = max(cfg.max_range, cfg.explored_range + cfg.explored_width) + 2 * res
