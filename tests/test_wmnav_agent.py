@@ -365,6 +365,10 @@ def test_a_goal_box_is_located_by_its_depth_not_by_the_marker_in_front_of_it():
     assert box_point(view, pose, (0, 990, 5, 1000), 1000) is None  # too few depth returns
     close = make_view(SPEC, 0.0, boxes=((0.3, -0.8, 0.6, 0.8, 2.0),))  # closer than the 0.5 m minimum
     assert box_point(close, pose, (300, 50, 700, 300), 1000) is None  # its range is unknown
+    far = make_view(SPEC, 0.0, boxes=((7.0, -0.8, 7.3, 0.8, 2.0),))  # beyond the 5 m limit
+    beyond = box_point(far, pose, (450, 200, 550, 400), 1000)  # a bearing at the limit, no range
+    assert beyond.far and math.hypot(beyond.point[0] - pose.x, beyond.point[1] - pose.y) == pytest.approx(5.0)
+    assert math.atan2(beyond.point[1] - pose.y, beyond.point[0] - pose.x) == pytest.approx(pose.yaw, abs=0.05)
     open_top = make_view(SPEC, 0.0, boxes=((1.0, -0.8, 1.8, 0.8, 0.8),))  # the sofa alone: no depth above it
     for box, expect in (([300, 50, 700, 300], "box"), ([0, 0, 0, 0], "marker"), ([0, 0, 40, 40], None)):
         if expect is None:
@@ -374,8 +378,8 @@ def test_a_goal_box_is_located_by_its_depth_not_by_the_marker_in_front_of_it():
         rec = StepRecord(0)
         point, chosen, cands = vlm_locate(vlm, rec, ActionProposer(ProposerConfig()), view, nav, pose, "tv_monitor")
         assert chosen is not None and cands
-        if expect is None:  # boxed far from the marker, the box beyond the depth: not located
-            assert point is None
+        if expect is None:  # boxed far from the marker, the box beyond the depth: a bearing, no point
+            assert point is None and rec.goal_located_by == "far" and rec.goal_far_point is not None
             continue
         assert rec.goal_located_by == expect
         d = math.hypot(point[0] - pose.x, point[1] - pose.y)
@@ -383,6 +387,22 @@ def test_a_goal_box_is_located_by_its_depth_not_by_the_marker_in_front_of_it():
             assert d == pytest.approx(2.5, abs=0.3)
         else:  # the marker's ray ends at the sofa's front
             assert d < 1.3
+
+
+def test_a_goal_beyond_the_depth_limit_keeps_its_bearing_in_the_cvm():
+    """GoalVLM boxes the goal where depth reads only the 5 m limit: no cluster, but the CVM
+    holds 10 along that bearing beyond the limit (the way there keeps reading high)."""
+    vlm = ScriptedVLM(**goal_scripts(always({"action": 1, "reason": "far off", "box": [400, 0, 600, 150]})))
+    agent = agent_for("f", vlm, FakeStack())  # open floor: the top of every view reads the limit
+    agent.cvm._values[:] = 0.0  # everything the CVM holds is low before the goal is seen
+    rec = agent.step()
+    assert rec.goal_located_by == "far" and agent.goals.clusters == []
+    fx, fy = rec.goal_far_point
+    bearing = math.atan2(fy, fx)
+    assert abs(math.degrees(bearing) - ANGLES[1]) < 10  # the view PredictVLM scored 10
+    for r in (5.0, 7.0):
+        assert agent.cvm.value_at(r * math.cos(bearing), r * math.sin(bearing)) == 10.0
+    assert agent.cvm.value_at(7.0 * math.cos(bearing + 1.0), 7.0 * math.sin(bearing + 1.0)) == 0.0
 
 
 def test_goal_clusters_keep_instances_apart():

@@ -106,9 +106,13 @@ class BoxFix:
     """Where a VLM's box puts the object."""
 
     point: tuple[float, float]
-    """World (x, y) of the object's near side, metres."""
+    """World (x, y) of the object's near side, metres; with `far`, the point at the depth
+    limit along the box's bearing (the object is beyond it)."""
     low: float
-    """Height of its lower edge above the floor, metres (BOX_LOW_PERCENTILE of its points)."""
+    """Height of its lower edge above the floor, metres (BOX_LOW_PERCENTILE of its points;
+    nan with `far`)."""
+    far: bool = False
+    """The box is mostly beyond the depth limit: its bearing is known, its range is not."""
 
 
 def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], scale: int,
@@ -117,16 +121,23 @@ def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], sc
     image) is: the median of the depth points of the box's pixels that lie within its
     BOX_NEAR_PERCENTILE-th percentile of range from the robot, and the height of its lower
     edge. None with fewer than `min_points` depth returns in the box (all beyond the depth
-    limit, or nearer than its minimum), or fewer returns than pixels nearer than the depth
-    range's minimum (their true range is unknown: the object may be anywhere closer)."""
+    limit, or nearer than its minimum), or fewer returns than pixels outside the depth range
+    (their true range is unknown: a TV beyond the 5 m limit would be put at the wall beside
+    it, a leaf nearer than the minimum anywhere closer)."""
     h, w = view.depth.shape
     u0, v0 = int(box[0] * w / scale), int(box[1] * h / scale)
     u1, v1 = max(u0 + 1, int(math.ceil(box[2] * w / scale))), max(v0 + 1, int(math.ceil(box[3] * h / scale)))
     pts = unproject(view, pose)
     inside = pts.hit & (pts.u >= u0) & (pts.u < u1) & (pts.v >= v0) & (pts.v < v1)
-    too_near = view.depth[v0:v1, u0:u1] <= view.spec.min_depth + 1e-3
-    if inside.sum() < max(min_points, too_near.sum()):  # mostly nearer than the depth range: unknown
-        return None
+    d = view.depth[v0:v1, u0:u1]
+    too_far = (d >= view.spec.max_depth - 1e-3) | ~np.isfinite(d)
+    too_near = d <= view.spec.min_depth + 1e-3
+    if inside.sum() < max(min_points, int(too_far.sum() + too_near.sum())):  # mostly out of the depth range
+        if too_far.sum() <= too_near.sum():
+            return None
+        bearing = pose.yaw + view.yaw_offset - math.atan(((u0 + u1) / 2 - 0.5 - view.spec.cx) / view.spec.fx)
+        r = view.spec.max_depth
+        return BoxFix((pose.x + r * math.cos(bearing), pose.y + r * math.sin(bearing)), math.nan, far=True)
     xyz = pts.world[inside]
     rng = np.hypot(xyz[:, 0] - pose.x, xyz[:, 1] - pose.y)
     p = np.median(xyz[rng <= np.percentile(rng, BOX_NEAR_PERCENTILE), :2], axis=0)
@@ -142,7 +153,7 @@ def vlm_locate(vlm, rec, proposer: ActionProposer, view: CameraView, nav, pose: 
     meets the first obstacle: for a goal behind furniture, the furniture's front, short of the
     goal by the furniture's depth) when that lies at the box (or there is no box); else None
     with the candidate given (the goal is there, but not located this time)."""
-    rec.goal_located_by, rec.goal_low = "", None
+    rec.goal_located_by, rec.goal_low, rec.goal_far_point = "", None, None
     cands = proposer.propose_goal(nav, view, pose)
     if not cands:
         return None, None, cands
@@ -156,6 +167,9 @@ def vlm_locate(vlm, rec, proposer: ActionProposer, view: CameraView, nav, pose: 
         return None, None, cands
     fix = box_point(view, pose, act.box, BOX_SCALE) if act.box is not None else None
     rec.goal_box = list(act.box) if act.box is not None else None
+    if fix is not None and fix.far:  # seen, but farther than depth reaches: a bearing, no point
+        rec.goal_located_by, rec.goal_far_point = "far", fix.point
+        return None, chosen, cands
     if fix is not None:
         rec.goal_located_by = "box"
         rec.goal_low = fix.low

@@ -54,9 +54,12 @@ class StepRecord:
     goal_low: float | None = None
     """Height of the boxed goal's lower edge above the floor, metres (with goal_located_by
     "box")."""
+    goal_far_point: tuple[float, float] | None = None
+    """With goal_located_by "far": the point at the depth limit along the goal's bearing."""
     goal_located_by: str = ""
     """How this step's goal sighting was located: "box" (the box's depth), "marker" (the
-    chosen marker's end point), "camera" (the semantic detector) or "" (none)."""
+    chosen marker's end point), "camera" (the semantic detector), "far" (boxed beyond the
+    depth limit: a bearing only) or "" (none)."""
     goal_clusters: list[dict[str, Any]] = field(default_factory=list)
     """Every goal cluster after this step: id, point (x, y), sightings."""
     goal_views: list[int] = field(default_factory=list)

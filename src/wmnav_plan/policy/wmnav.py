@@ -82,6 +82,12 @@ class WMNavConfig:
     when every read-back has fallen to 0 (all around seen, scored low or visited) the raw
     score alone decides and the agent goes back and forth between two places that each see
     the other as the best of poor choices (0 = exact ties only)."""
+    far_goal_span: float = 4.0
+    """A goal boxed beyond the depth limit: the CVM holds 10 along its bearing from 1 m short
+    of the limit to this far beyond it, metres (beyond the paper: its goal-visible 10 covers
+    only the view's navigable area)."""
+    far_goal_radius: float = 0.7
+    """... in discs of this radius, metres."""
     dead_end_radius: float = 1.0
     """A move that got nowhere marks this much around its goal point visited, and frontiers
     there are ignored (beyond the paper, for every CVM preset), metres."""
@@ -376,6 +382,8 @@ class WMNavAgent:
                 self.goals.reject_in_view(pose, view.yaw_offset, half, view.spec.max_depth + gcfg.merge_radius)
         if point is None:
             self.goal_flag = rec.goal_flag = False
+            if rec.goal_located_by == "far" and self.config.memory == "cvm":
+                self._paint_far(pose, rec.goal_far_point)
             return
         low = rec.goal_low if rec.goal_located_by == "box" else None
         cluster = self.goals.add(point, self.k, seen_from=(pose.x, pose.y),
@@ -384,6 +392,19 @@ class WMNavAgent:
             self.goal_flag = rec.goal_flag = False
             return
         self.cvm.reset_disc(*cluster.point)
+
+    def _paint_far(self, pose, at: tuple[float, float]) -> None:
+        """The goal is in view beyond the depth limit (at `at` or farther along that bearing):
+        the CVM holds 10 along that line from the limit on (far_goal_span metres, discs of
+        far_goal_radius), so the way there still reads high once the robot has moved and the
+        goal is out of sight (the view's own area ends at effective_range and is soon visited)."""
+        cfg = self.config
+        d = math.hypot(at[0] - pose.x, at[1] - pose.y)
+        if d <= 0:
+            return
+        ux, uy = (at[0] - pose.x) / d, (at[1] - pose.y) / d
+        for s in np.arange(-1.0, cfg.far_goal_span + 1e-9, cfg.far_goal_radius):
+            self.cvm.reset_disc(at[0] + s * ux, at[1] + s * uy, cfg.far_goal_radius)
 
     def _approach(self, rec: StepRecord) -> PolarAction | None:
         """A move towards the target goal cluster (policy.goal_memory.approach_move); None
