@@ -17,6 +17,11 @@ off (no PlanVLM: the flag is the detector's sighting in the chosen direction, th
 bare goal); two-stage proposer off (exploration markers only; a stopping VLM decides each step
 whether to stop). Beyond the paper (preset g): `frontier_weight` adds the unexplored share of
 each direction's area (the explored layer of the occupancy map) to the CVM read-back.
+Beyond the paper in every CVM preset (d-g), each with its own setting: directions whose
+read-backs are within `tie_tolerance` of the best are tied and the frontier term decides
+(when everything around has been scored low or visited, the raw score alone sent the robot
+back and forth); a goal GoalVLM boxes beyond the depth limit keeps 10 along its bearing in
+the CVM (`far_goal_span`); visited paths and dead ends read 0 (world_model.cvm).
 """
 
 from __future__ import annotations
