@@ -18,6 +18,7 @@ import argparse
 import json
 import math
 import os
+import subprocess
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -112,6 +113,18 @@ def run_one(job) -> dict:
     return row
 
 
+def source_commit() -> str:
+    """The checkout's commit, with "+dirty" when tracked files differ from it ("" outside git)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return ""
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
 def growth_per_100(rows: list[dict], warmup: int) -> dict[str, float]:
     """Per worker pid: slope of RSS against the worker's episode count x 100 (MB), after warmup."""
     out = {}
@@ -124,7 +137,7 @@ def growth_per_100(rows: list[dict], warmup: int) -> dict[str, float]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=200, help="episodes (default 200)")
     ap.add_argument("--workers", type=int, default=1, help="worker processes, each kept for the whole soak")
     ap.add_argument("--seed", type=int, default=0)
@@ -193,7 +206,7 @@ def main(argv=None) -> int:
         "rss_mb_first": {str(p): next(r["rss_mb"] for r in done if r["pid"] == p) for p in {r["pid"] for r in done}},
         "rss_mb_last": {str(p): [r["rss_mb"] for r in done if r["pid"] == p][-1] for p in {r["pid"] for r in done}},
         "rss_growth_mb_per_100": growth_per_100(done, args.warmup),
-        "wall_s": time.perf_counter() - t0,
+        "wall_s": time.perf_counter() - t0, "commit": source_commit(),
         "config": {k: str(v) for k, v in vars(args).items()}, "vlm_noise": noise,
     }
     print(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=1))

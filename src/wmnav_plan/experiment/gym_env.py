@@ -104,11 +104,11 @@ class ObjectNavEnv(gymnasium.Env):
         house = self._houses[ep.scene_id]
         env = self._env()
         first = env.reset(house, ep.start, seed=int(self.np_random.integers(2**31)))
-        self._path = [tuple(ep.start[:2])]
+        path = self._path = [tuple(ep.start[:2])]
 
-        def on_tick(_res) -> None:
+        def on_tick(_res) -> None:  # holds the path, not self (self -> stack -> driver -> on_tick: a cycle)
             p = env.ground_truth_pose()
-            self._path.append((p.x, p.y))
+            path.append((p.x, p.y))
 
         self._stack = StackConfig(executor=self.executor).build(env, first, start_guess=Pose2D(*ep.start),
                                                                 on_tick=on_tick)

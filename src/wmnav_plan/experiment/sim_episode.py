@@ -97,13 +97,19 @@ def run_sim_episode(spec: EpisodeSpec, agent: Agent, env, stack_config: StackCon
     true_path: list[tuple[float, float, float]] = [tuple(spec.start)]
     est_path: list[tuple[float, float, float]] = []
 
+    stack = (stack_config or StackConfig()).build(env, first, start_guess=Pose2D(*spec.start))
+    ekf = stack.ekf
+
+    # The tick callback holds the EKF, not the stack: a closure over the stack, kept by the
+    # stack's own driver, was a reference cycle that kept every finished episode's solvers,
+    # maps and grids alive until a full garbage collection (the soak's memory growth).
     def on_tick(_res) -> None:
         p = env.ground_truth_pose()
         true_path.append((p.x, p.y, p.yaw))
-        e = stack.pose
+        e = ekf.pose
         est_path.append((e.x, e.y, e.yaw))
 
-    stack = (stack_config or StackConfig()).build(env, first, start_guess=Pose2D(*spec.start), on_tick=on_tick)
+    stack.driver.on_tick = on_tick
     if on_stack is not None:
         on_stack(stack)
     e0 = stack.pose

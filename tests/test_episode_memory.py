@@ -1,0 +1,89 @@
+"""What a finished episode leaves behind in a long-lived process (the soak's memory growth).
+
+A reference cycle through an episode's stack (its driver's tick callback closing over the
+stack) kept every finished episode's solvers, occupancy map and planning grids alive until
+CPython's rare full collection, while the heap grew and stayed fragmented: ~13 MB per episode
+in bench/soak.py. These tests run with the cyclic collector off, so anything a cycle holds
+stays alive and fails them; reference counting alone must free a finished episode.
+"""
+
+from __future__ import annotations
+
+import gc
+import weakref
+from contextlib import contextmanager
+from dataclasses import replace
+
+import pybullet as p
+import pytest
+
+from houses import rect_house
+from wmnav_plan.experiment.sim_episode import EpisodeSpec, run_sim_episode
+from wmnav_plan.interfaces import CameraSpec
+from wmnav_plan.policy.presets import build_agent
+from wmnav_plan.vlm.offline import OfflineVLM
+from wmnav_sim.house.model import HouseObject
+
+
+@contextmanager
+def no_cyclic_gc():
+    was = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+def _house(hid="mem", chair_x=4.0):
+    return rect_house([("r0", "living_room", (0.0, 0.0, 5.0, 4.0))],
+                      objects=[HouseObject("c0", "chair", (chair_x, 3.0, 0.45), (0.5, 0.5, 0.9))], hid=hid)
+
+
+@pytest.fixture(scope="module")
+def env():
+    from wmnav_sim.env import SIM_PRESETS, SimEnv
+
+    with SimEnv(replace(SIM_PRESETS["realistic"], camera=CameraSpec(width=96, height=72))) as e:
+        yield e
+
+
+def test_a_finished_episode_is_freed_by_reference_counting(env):
+    house = _house()
+    with no_cyclic_gc():
+        agent = build_agent("wmnav", OfflineVLM(), "f", seed=0)
+        res = run_sim_episode(EpisodeSpec(house, house.start, "chair"), agent, env, seed=0, max_steps=2)
+        assert res.trace.steps >= 1 and not res.metrics["error"]
+        ex = res.stack.executor
+        refs = {"stack": weakref.ref(res.stack), "driver": weakref.ref(res.stack.driver),
+                "occupancy": weakref.ref(res.stack.occupancy), "mpc": weakref.ref(ex.mpc),
+                "trajopt": weakref.ref(ex.trajopt), "agent": weakref.ref(agent)}
+        del res, ex, agent
+        alive = [k for k, r in refs.items() if r() is not None]
+    assert alive == [], f"kept alive by a reference cycle after the episode: {alive}"
+
+
+def test_resets_keep_the_pybullet_world_the_same_size(env):
+    a, b = _house("mem_a", 4.0), _house("mem_b", 1.0)
+    counts = []
+    for k in range(6):
+        h = (a, b)[k % 2]
+        env.reset(h, h.start, seed=k)
+        counts.append(p.getNumBodies(physicsClientId=env.client))
+    assert counts[2:] == counts[:2] * 2, f"bodies after each rebuild: {counts}"
+
+
+def test_a_dropped_gym_env_is_freed_with_its_episode():
+    from wmnav_plan.experiment.gym_env import ObjectNavEnv
+
+    with no_cyclic_gc():
+        e = ObjectNavEnv(width=32, height=24, max_steps=2)
+        e.reset(seed=1, options={"episode": 0})
+        e.reset(seed=2, options={"episode": 0})
+        e.close()
+        refs = {"env": weakref.ref(e), "stack": weakref.ref(e._stack)}
+        del e
+        alive = [k for k, r in refs.items() if r() is not None]
+    assert alive == [], f"kept alive by a reference cycle after close(): {alive}"
