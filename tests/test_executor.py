@@ -141,6 +141,21 @@ def test_back_off_reverses_only_as_far_as_the_map_shows_room_behind():
     assert make(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), open_map()).reverse_room(0.15) == pytest.approx(0.15)
 
 
+def test_back_off_does_not_reverse_into_unseen_space():
+    """Behind the robot nothing was ever seen (unknown cells from 0.2 m back): no reverse, unless
+    back_off_into_unknown allows it."""
+    res = OccupancyConfig().resolution
+    state = np.zeros((200, 200), dtype=np.int8)
+    state[:, :int(4.8 / res)] = -1  # x < -0.2 unknown
+    for into_unknown, room in ((False, 0.0), (True, 0.15)):
+        ex = make(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), OccupancyMap.from_layout(state, (-5.0, -5.0)),
+                  back_off_into_unknown=into_unknown)
+        assert ex.reverse_room(0.15) == pytest.approx(room, abs=0.026)
+    # facing the other way, the unknown side is ahead: the back-off has its full room
+    ex = make(KinematicRobot(Pose2D(0.0, 0.0, math.pi)), OccupancyMap.from_layout(state, (-5.0, -5.0)))
+    assert ex.reverse_room(0.15) == pytest.approx(0.15)
+
+
 def test_stuck_backs_off_rotates_and_gives_up_after_replans():
     robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0), frozen=True)
     ex = make(robot, open_map(), max_replans=1, stuck_window_s=1.0)

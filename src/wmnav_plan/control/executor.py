@@ -75,6 +75,9 @@ class ExecutorConfig:
     """The path's initial direction is towards its first point this far from the robot, metres."""
     back_off_distance: float = 0.15
     """How far a recovery reverses at most, metres (less when the map shows an obstacle behind)."""
+    back_off_into_unknown: bool = False
+    """Whether a back-off may reverse into unknown cells (never seen: behind the camera); by
+    default only free cells (seen free, or under the robot at a view) make room."""
     back_off_min: float = 0.03
     """A back-off with less room than this behind is not made (counted as "back_off_refused"),
     metres."""
@@ -147,12 +150,13 @@ class OptimisingExecutor:
 
     def reverse_room(self, distance: float) -> float:
         """How far the robot may reverse (up to `distance`, metres) along its heading without
-        its footprint (the map's inflation radius) closing on an occupied cell of the map: the
-        camera looks forward, so the map is all a back-off can see behind. Obstacles already
-        inside the footprint (the one just touched in front) block only if reversing nears them."""
+        its footprint (the map's inflation radius) closing on an occupied cell of the map, or
+        an unknown one (back_off_into_unknown False): the camera looks forward, so the map is
+        all a back-off can see behind. Cells already inside the footprint (the obstacle just
+        touched in front) block only if reversing nears them."""
         occ, p = self.occupancy, self.driver.pose
         radius = occ.config.inflation_radius
-        cells = occ.occupied_near(p.x, p.y, distance + radius)
+        cells = occ.occupied_near(p.x, p.y, distance + radius, with_unknown=not self.config.back_off_into_unknown)
         if len(cells) == 0:
             return distance
         step = 0.5 * occ.resolution

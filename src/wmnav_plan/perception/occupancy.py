@@ -255,9 +255,10 @@ class OccupancyMap(Gridded):
             return True
         return bool(np.any(self._state[ii, jj] == UNKNOWN))
 
-    def occupied_near(self, x: float, y: float, radius: float) -> np.ndarray:
-        """(N, 2) world centres of the occupied cells within `radius` metres of (x, y)
-        (none before the first view; cells off the map are not occupied)."""
+    def occupied_near(self, x: float, y: float, radius: float, with_unknown: bool = False) -> np.ndarray:
+        """(N, 2) world centres of the occupied cells (with_unknown: and the unknown ones)
+        within `radius` metres of (x, y) (none before the first view; cells off the map are
+        neither)."""
         if self._frame is None:
             return np.zeros((0, 2))
         di, dj = _disc_offsets(max(radius, 0.0) / self.resolution)
@@ -266,7 +267,8 @@ class OccupancyMap(Gridded):
         h, w = self.shape
         inb = (ii >= 0) & (ii < h) & (jj >= 0) & (jj < w)
         ii, jj = ii[inb], jj[inb]
-        occ = self._state[ii, jj] == OCCUPIED
+        st = self._state[ii, jj]
+        occ = (st == OCCUPIED) | ((st == UNKNOWN) & with_unknown)
         return np.column_stack(self.frame.centres(ii[occ], jj[occ]))
 
     def snapshot(self) -> OccupancySnapshot:
