@@ -120,11 +120,11 @@ def test_collision_backs_off_and_replans():
 
 def test_back_off_reverses_only_as_far_as_the_map_shows_room_behind():
     """The camera looks forward: a back-off sees behind only through the map. With a mapped
-    cabinet 0.35 m behind the robot's centre it reverses only until its footprint (inflation
-    radius) would reach it; with one 0.25 m behind it does not reverse at all; a cabinet in
+    cabinet 0.4 m behind the robot's centre it reverses only until its footprint (inflation
+    radius + back_off_margin) would reach it; with one 0.3 m behind it does not reverse at all; a cabinet in
     front (the one just touched) does not stop it."""
-    radius = OccupancyConfig().inflation_radius
-    for gap, refused in ((0.35, False), (0.25, True)):
+    radius = OccupancyConfig().inflation_radius + ExecutorConfig().back_off_margin
+    for gap, refused in ((0.4, False), (0.3, True)):
         robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0), contact_at=0.02)
         ex = make(robot, open_map([(-gap - 0.3, -0.5, -gap, 0.5)]))
         cells = ex.occupancy.occupied_near(0.0, 0.0, 1.0)
@@ -142,8 +142,8 @@ def test_back_off_reverses_only_as_far_as_the_map_shows_room_behind():
 
 
 def test_back_off_does_not_reverse_into_unseen_space():
-    """Behind the robot nothing was ever seen (unknown cells from 0.2 m back): no reverse, unless
-    back_off_into_unknown allows it."""
+    """Behind the robot nothing was ever seen (unknown cells from 0.2 m back): with
+    back_off_into_unknown False no reverse; by default unknown cells do not block."""
     res = OccupancyConfig().resolution
     state = np.zeros((200, 200), dtype=np.int8)
     state[:, :int(4.8 / res)] = -1  # x < -0.2 unknown
@@ -152,7 +152,8 @@ def test_back_off_does_not_reverse_into_unseen_space():
                   back_off_into_unknown=into_unknown)
         assert ex.reverse_room(0.15) == pytest.approx(room, abs=0.026)
     # facing the other way, the unknown side is ahead: the back-off has its full room
-    ex = make(KinematicRobot(Pose2D(0.0, 0.0, math.pi)), OccupancyMap.from_layout(state, (-5.0, -5.0)))
+    ex = make(KinematicRobot(Pose2D(0.0, 0.0, math.pi)), OccupancyMap.from_layout(state, (-5.0, -5.0)),
+              back_off_into_unknown=False)
     assert ex.reverse_room(0.15) == pytest.approx(0.15)
 
 

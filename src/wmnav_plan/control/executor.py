@@ -75,9 +75,14 @@ class ExecutorConfig:
     """The path's initial direction is towards its first point this far from the robot, metres."""
     back_off_distance: float = 0.15
     """How far a recovery reverses at most, metres (less when the map shows an obstacle behind)."""
-    back_off_into_unknown: bool = False
-    """Whether a back-off may reverse into unknown cells (never seen: behind the camera); by
-    default only free cells (seen free, or under the robot at a view) make room."""
+    back_off_into_unknown: bool = True
+    """Whether a back-off may reverse into unknown cells (never seen: behind the camera). False
+    (only cells seen free make room) refused back-offs that a stuck robot needed: the space
+    behind a robot that has just turned is mostly unknown."""
+    back_off_margin: float = 0.05
+    """Clearance a back-off keeps beyond the map's inflation radius, metres: the map places a
+    surface only to within a cell and the pose estimate drifts, and the camera never sees
+    what is behind to correct it."""
     back_off_min: float = 0.03
     """A back-off with less room than this behind is not made (counted as "back_off_refused"),
     metres."""
@@ -150,12 +155,12 @@ class OptimisingExecutor:
 
     def reverse_room(self, distance: float) -> float:
         """How far the robot may reverse (up to `distance`, metres) along its heading without
-        its footprint (the map's inflation radius) closing on an occupied cell of the map, or
-        an unknown one (back_off_into_unknown False): the camera looks forward, so the map is
+        its footprint (the map's inflation radius + back_off_margin) closing on an occupied
+        cell of the map, or an unknown one (back_off_into_unknown False): the camera looks forward, so the map is
         all a back-off can see behind. Cells already inside the footprint (the obstacle just
         touched in front) block only if reversing nears them."""
         occ, p = self.occupancy, self.driver.pose
-        radius = occ.config.inflation_radius
+        radius = occ.config.inflation_radius + self.config.back_off_margin
         cells = occ.occupied_near(p.x, p.y, distance + radius, with_unknown=not self.config.back_off_into_unknown)
         if len(cells) == 0:
             return distance
