@@ -157,6 +157,20 @@ def test_back_off_does_not_reverse_into_unseen_space():
     assert ex.reverse_room(0.15) == pytest.approx(0.15)
 
 
+def test_back_off_treats_the_unseen_edge_of_a_mapped_obstacle_as_the_obstacle():
+    """A bed mapped from 0.4 m behind whose nearer edge was never seen (unknown cells from
+    0.3 m): they block the back-off like the bed; the same unknown cells with no obstacle
+    next to them do not, and without them the bed itself leaves more room."""
+    radius = OccupancyConfig().inflation_radius + ExecutorConfig().back_off_margin
+    cases = (((86, 92), (92, 94), 0.325 - radius), ((86, 86), (92, 94), 0.15), ((86, 92), (92, 92), 0.425 - radius))
+    for (b0, b1), (u0, u1), room in cases:
+        state = np.zeros((200, 200), dtype=np.int8)  # column j has its centre at x = -5 + (j + 0.5) 0.05
+        state[90:110, b0:b1] = 1  # the bed: x centres -0.675 .. -0.425
+        state[90:110, u0:u1] = -1  # its unseen edge: -0.375, -0.325
+        ex = make(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), OccupancyMap.from_layout(state, (-5.0, -5.0)))
+        assert ex.reverse_room(0.15) == pytest.approx(room, abs=0.026), (b0, b1, u0, u1)
+
+
 def test_stuck_backs_off_rotates_and_gives_up_after_replans():
     robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0), frozen=True)
     ex = make(robot, open_map(), max_replans=1, stuck_window_s=1.0)

@@ -79,6 +79,9 @@ class ExecutorConfig:
     """Whether a back-off may reverse into unknown cells (never seen: behind the camera). False
     (only cells seen free make room) refused back-offs that a stuck robot needed: the space
     behind a robot that has just turned is mostly unknown."""
+    back_off_unknown_edge: float = 0.1
+    """Unknown cells within this of an occupied cell block a back-off like it (the unseen
+    edge of a mapped bed or sofa), metres."""
     back_off_margin: float = 0.05
     """Clearance a back-off keeps beyond the map's inflation radius, metres: the map places a
     surface only to within a cell and the pose estimate drifts, and the camera never sees
@@ -156,12 +159,14 @@ class OptimisingExecutor:
     def reverse_room(self, distance: float) -> float:
         """How far the robot may reverse (up to `distance`, metres) along its heading without
         its footprint (the map's inflation radius + back_off_margin) closing on an occupied
-        cell of the map, or an unknown one (back_off_into_unknown False): the camera looks forward, so the map is
+        cell of the map, or an unknown one next to it (back_off_unknown_edge; any unknown one
+        with back_off_into_unknown False): the camera looks forward, so the map is
         all a back-off can see behind. Cells already inside the footprint (the obstacle just
         touched in front) block only if reversing nears them."""
         occ, p = self.occupancy, self.driver.pose
         radius = occ.config.inflation_radius + self.config.back_off_margin
-        cells = occ.occupied_near(p.x, p.y, distance + radius, with_unknown=not self.config.back_off_into_unknown)
+        cells = occ.occupied_near(p.x, p.y, distance + radius, with_unknown=not self.config.back_off_into_unknown,
+                                  unknown_edge=self.config.back_off_unknown_edge)
         if len(cells) == 0:
             return distance
         step = 0.5 * occ.resolution

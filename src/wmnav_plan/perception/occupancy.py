@@ -134,6 +134,15 @@ class OccupancySnapshot:
     """float32 (H, W) occupancy log-odds."""
 
 
+def _disc_kernel(radius_cells: float) -> np.ndarray:
+    """uint8 square kernel with ones on the cells of _disc_offsets(radius_cells), for cv2."""
+    di, dj = _disc_offsets(radius_cells)
+    r = int(math.floor(radius_cells))
+    k = np.zeros((2 * r + 1, 2 * r + 1), np.uint8)
+    k[di + r, dj + r] = 1
+    return k
+
+
 def _disc_offsets(radius_cells: float) -> tuple[np.ndarray, np.ndarray]:
     r = int(math.floor(radius_cells))
     di, dj = np.mgrid[-r:r + 1, -r:r + 1]
@@ -157,10 +166,7 @@ class OccupancyMap(Gridded):
         self._observed, self._explored, self._inflated = (np.zeros((0, 0), bool) for _ in range(3))
         # Inflated iff a cell centre is within radius + half a cell of an occupied centre,
         # i.e. the same test as NavGrid's "navigable" (distance to the cell edge > radius).
-        k = int(math.floor(cfg.inflation_radius / cfg.resolution + 0.5))
-        ki, kj = _disc_offsets(cfg.inflation_radius / cfg.resolution + 0.5)
-        self._kernel = np.zeros((2 * k + 1, 2 * k + 1), np.uint8)
-        self._kernel[ki + k, kj + k] = 1
+        self._kernel = _disc_kernel(cfg.inflation_radius / cfg.resolution + 0.5)
         self._foot = _disc_offsets(cfg.robot_radius / cfg.resolution)
         self.n_views = 0
         """Views integrated so far."""
@@ -255,10 +261,12 @@ class OccupancyMap(Gridded):
             return True
         return bool(np.any(self._state[ii, jj] == UNKNOWN))
 
-    def occupied_near(self, x: float, y: float, radius: float, with_unknown: bool = False) -> np.ndarray:
-        """(N, 2) world centres of the occupied cells (with_unknown: and the unknown ones)
-        within `radius` metres of (x, y) (none before the first view; cells off the map are
-        neither)."""
+    def occupied_near(self, x: float, y: float, radius: float, with_unknown: bool = False,
+                      unknown_edge: float = 0.0) -> np.ndarray:
+        """(N, 2) world centres of the occupied cells within `radius` metres of (x, y), and of
+        the unknown ones: all of them with `with_unknown`, else those within `unknown_edge`
+        metres of an occupied cell (the unseen rest of a mapped obstacle). None before the
+        first view; cells off the map are neither."""
         if self._frame is None:
             return np.zeros((0, 2))
         di, dj = _disc_offsets(max(radius, 0.0) / self.resolution)
@@ -268,7 +276,19 @@ class OccupancyMap(Gridded):
         inb = (ii >= 0) & (ii < h) & (jj >= 0) & (jj < w)
         ii, jj = ii[inb], jj[inb]
         st = self._state[ii, jj]
-        occ = (st == OCCUPIED) | ((st == UNKNOWN) & with_unknown)
+        occ = st == OCCUPIED
+        unknown = st == UNKNOWN
+        if with_unknown:
+            occ |= unknown
+        elif unknown_edge > 0 and unknown.any():
+            k = int(math.ceil(unknown_edge / self.resolution))
+            r = int(math.floor(max(radius, 0.0) / self.resolution)) + k
+            a0, a1, b0, b1 = max(i0 - r, 0), min(i0 + r + 1, h), max(j0 - r, 0), min(j0 + r + 1, w)
+            if a0 < a1 and b0 < b1:
+                near = cv2.dilate((self._state[a0:a1, b0:b1] == OCCUPIED).astype(np.uint8),
+                                  _disc_kernel(unknown_edge / self.resolution),
+                                  borderType=cv2.BORDER_CONSTANT, borderValue=0)
+                occ |= unknown & near[ii - a0, jj - b0].astype(bool)
         return np.column_stack(self.frame.centres(ii[occ], jj[occ]))
 
     def snapshot(self) -> OccupancySnapshot:
