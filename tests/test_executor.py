@@ -121,7 +121,8 @@ def test_collision_backs_off_and_replans():
 def test_back_off_reverses_only_as_far_as_the_map_shows_room_behind():
     """The camera looks forward: a back-off sees behind only through the map. With a mapped
     cabinet 0.4 m behind the robot's centre it reverses only until its footprint (inflation
-    radius + back_off_margin) would reach it; with one 0.3 m behind it does not reverse at all; a cabinet in
+    radius + back_off_margin) would reach it; with one 0.3 m behind it does not reverse at all
+    but turns in place; a cabinet in
     front (the one just touched) does not stop it."""
     radius = OccupancyConfig().inflation_radius + ExecutorConfig().back_off_margin
     for gap, refused in ((0.4, False), (0.3, True)):
@@ -132,7 +133,9 @@ def test_back_off_reverses_only_as_far_as_the_map_shows_room_behind():
         assert ex.reverse_room(0.15) == pytest.approx(max(nearest - radius, 0.0), abs=0.026)
         rep = ex.execute(PolarAction(1.0, 0.0))
         assert rep.collisions == 1
-        assert ("back_off_refused" in rep.recoveries) == refused and ("back_off" in rep.recoveries) != refused
+        assert rep.recoveries[0] == ("back_off_refused" if refused else "back_off")
+        if refused:
+            assert rep.recoveries[1] == "rotate"  # a quarter turn in place instead
         min_x = min(e[1] for e in rep.executed)
         assert min_x > -gap + RobotSpec().radius  # never reversed into it
         assert rep.reached

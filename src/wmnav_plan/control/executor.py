@@ -24,6 +24,12 @@ Recovery, never an exception: no path -> rotate in place towards the goal and re
 parametrisation (counted as a "trajopt" fallback); MPC solver failure -> its IPOPT fallback
 (counted by the MPC), then stop; contact -> stop, back off, integrate a view, replan (at most
 `max_replans`); stuck (no progress) -> back off, rotate, replan; timeout -> stop.
+
+Backing off: the camera looks forward, so the reverse is bounded by the map (`reverse_room`:
+no occupied cell, nor an unknown one at a mapped obstacle's edge, within the inflation radius
++ back_off_margin of the reversed footprint); with no room the robot turns a quarter in place
+instead. A blind reverse was most of the contacts in WMNav episodes (7 of 10 at 79da2f5 on
+generated and shipped ProcTHOR houses, bench/collisions.py): cabinets, beds and sofas behind.
 """
 
 from __future__ import annotations
@@ -183,13 +189,22 @@ class OptimisingExecutor:
 
     # ---------------------------------------------------------------- internal
     def _back_off(self, rep: ExecutionReport) -> None:
-        """The recovery's reverse, as far as the map shows room behind (see reverse_room)."""
+        """The recovery's reverse, as far as the map shows room behind (see reverse_room); with
+        no room, a quarter turn in place towards the side with fewer mapped obstacles within
+        0.5 m instead (a round robot turns in place without sweeping new space), so that the
+        replan can leave forwards, where the camera looks."""
         room = self.reverse_room(self.config.back_off_distance)
-        if room < self.config.back_off_min:
-            self.driver.stop(rep)
-            rep.recoveries.append("back_off_refused")
+        if room >= self.config.back_off_min:
+            self.driver.back_off(rep, distance=room)
             return
-        self.driver.back_off(rep, distance=room)
+        d = self.driver
+        d.stop(rep)
+        rep.recoveries.append("back_off_refused")
+        p = d.pose
+        cells = self.occupancy.occupied_near(p.x, p.y, 0.5)
+        left = np.cos(p.yaw) * (cells[:, 1] - p.y) - np.sin(p.yaw) * (cells[:, 0] - p.x) > 0
+        d.rotate_by(rep, math.pi / 2 if left.sum() <= (~left).sum() else -math.pi / 2)
+        rep.recoveries.append("rotate")
 
     def _look(self, rep: ExecutionReport) -> None:
         try:
