@@ -51,10 +51,11 @@ def run_deploy_episode(robot: LinkRobot, first: StepResult, spec: EpisodeSpec, a
     true_path: list[tuple[float, float, float]] = []
     est_path: list[tuple[float, float, float]] = []
     latest: dict[str, Any] = {}
+    ekf = stack.ekf
 
-    def on_state(msg) -> None:
+    def on_state(msg) -> None:  # holds the EKF, not the stack (robot -> on_state -> stack -> robot: a cycle)
         truth = msg.get("truth")
-        e = stack.pose
+        e = ekf.pose
         with lock:
             latest["state"] = msg
             if truth is not None:
