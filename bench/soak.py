@@ -153,6 +153,7 @@ def main(argv=None) -> int:
     jobs = [(k, sid, h, e, size, args.steps, noise) for k, (sid, h, e) in enumerate(episodes(args.n, args.seed))]
     print(f"soak: {len(jobs)} episodes, {args.workers} worker(s), {args.size}, {args.steps} steps, VLM noise {noise}",
           flush=True)
+    commit = source_commit()  # read before the run: edits made while it runs are not what it ran
     t0 = time.perf_counter()
     rows: list[dict] = []
     crashes = 0
@@ -206,7 +207,7 @@ def main(argv=None) -> int:
         "rss_mb_first": {str(p): next(r["rss_mb"] for r in done if r["pid"] == p) for p in {r["pid"] for r in done}},
         "rss_mb_last": {str(p): [r["rss_mb"] for r in done if r["pid"] == p][-1] for p in {r["pid"] for r in done}},
         "rss_growth_mb_per_100": growth_per_100(done, args.warmup),
-        "wall_s": time.perf_counter() - t0, "commit": source_commit(),
+        "wall_s": time.perf_counter() - t0, "commit": commit,
         "config": {k: str(v) for k, v in vars(args).items()}, "vlm_noise": noise,
     }
     print(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=1))
