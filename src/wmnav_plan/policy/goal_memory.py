@@ -54,6 +54,10 @@ class GoalMemoryConfig:
     within it is "close" (needed to stop), metres."""
     standoff: float = 1.3
     """A target seen only from afar is approached to this distance first, metres."""
+    approach_gap: float = 0.4
+    """A target seen from close by is approached to this distance, well inside the stop
+    distance (its point lies on the object: driving to the point itself ends against it),
+    metres."""
     blind_distance: float = 1.0
     """Closer than this, a look that does not find the goal does not drop the target (the
     floor before it is out of view), metres."""
@@ -219,8 +223,9 @@ def _in_view(point: tuple[float, float], pose: Pose2D, bearing: float, half_fov:
 
 
 def approach_move(memory: GoalMemory, pose: Pose2D) -> tuple[float, float, float] | None:
-    """(r, theta, start distance) of the move towards the target: to the point itself once it
-    has been seen from close by, else to `standoff` short of it; None without a target."""
+    """(r, theta, start distance) of the move towards the target: to `approach_gap` short of
+    it once it has been seen from close by, else to `standoff` short of it; None without a
+    target."""
     t = memory.target
     if t is None:
         return None
@@ -229,7 +234,7 @@ def approach_move(memory: GoalMemory, pose: Pose2D) -> tuple[float, float, float
     theta = wrap_angle(math.atan2(gy - pose.y, gx - pose.x) - pose.yaw)
     if t.best_range > memory.look_distance(t):
         return max(0.0, d - max(memory.config.standoff, t.blind_range + memory.config.blind_margin)), theta, d
-    return d, theta, d
+    return max(0.0, d - memory.config.approach_gap), theta, d
 
 
 def facing_view(yaw_offsets, pose: Pose2D, point: tuple[float, float]) -> int:
