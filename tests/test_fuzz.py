@@ -111,6 +111,8 @@ def _valid_reply(task: str) -> dict:
         return {"subtask": "go to the bedroom", "goal_flag": False}
     if task == "stop":
         return {"stop": True, "reason": "the bed is right here"}
+    if task == "goal_action":
+        return {"action": 2, "reason": "marker 2 ends at the bed", "box": [300, 200, 700, 800]}
     return {"action": 2, "reason": "marker 2 leads on"}
 
 
