@@ -26,7 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from deploy_util import BaseProcess, Client, RawBrain, cli, free_ports, kill9, state_once  # noqa: E402
+from deploy_util import BaseProcess, Client, RawBrain, cli, free_ports, kill9, start_turning_brain  # noqa: E402
 
 
 def pct(a, q=(50, 99)) -> dict:
@@ -145,35 +145,13 @@ def mpc(ticks: int = 250) -> dict:
 
 
 # -- watchdog: kill -9 a moving brain --------------------------------------------------------
-BRAIN = """
-import sys
-from wmnav_plan.deploy.brain import LinkRobot
-from wmnav_plan.deploy.link import parse_endpoint
-from wmnav_plan.estimation.ekf import PoseEKF
-from wmnav_plan.interfaces import RobotInterrupted, VelocityCommand
-r = LinkRobot(parse_endpoint(sys.argv[1]))
-first = r.connect()
-ekf = PoseEKF(); ekf.reset(first.pose_fix.pose, 0.05, 0.05); r.attach(ekf); r.start()
-print("moving", flush=True)
-while True:
-    try:
-        r.step(VelocityCommand(0.0, 1.2))
-    except RobotInterrupted:  # a loaded machine may starve the link for a moment
-        pass
-"""
-
-
 def kills(n: int) -> dict:
     port = free_ports()
     lat, since_cmd, trig = [], [], []
     with BaseProcess(port, size="160x120", panorama="rig") as base:
         c = Client(port)
         for i in range(n):
-            proc = subprocess.Popen([sys.executable, "-c", BRAIN, base.url], stdout=subprocess.PIPE, text=True, cwd=ROOT)
-            assert proc.stdout.readline().strip() == "moving"
-            t_end = time.monotonic() + 10
-            while abs(state_once(port)["omega"]) < 0.8 and time.monotonic() < t_end:
-                time.sleep(0.05)
+            proc = start_turning_brain(base)
             time.sleep(float(np.random.default_rng(i).uniform(0.0, 0.3)))  # kill at a random phase
             t_kill = kill9(proc)
             proc.wait()

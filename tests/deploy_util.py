@@ -212,6 +212,36 @@ class Proxy:
             s.close()
 
 
+TURNING_BRAIN = """
+import sys
+from wmnav_plan.deploy.brain import LinkRobot
+from wmnav_plan.deploy.link import parse_endpoint
+from wmnav_plan.estimation.ekf import PoseEKF
+from wmnav_plan.interfaces import RobotInterrupted, VelocityCommand
+r = LinkRobot(parse_endpoint(sys.argv[1]))
+first = r.connect()
+ekf = PoseEKF(); ekf.reset(first.pose_fix.pose, 0.05, 0.05); r.attach(ekf); r.start()
+print("moving", flush=True)
+while True:
+    try:
+        r.step(VelocityCommand(0.0, 1.2))
+    except RobotInterrupted:  # a loaded machine may starve the link for a moment
+        pass
+"""
+"""A brain process that turns the base at 1.2 rad/s until it is killed."""
+
+
+def start_turning_brain(base: "BaseProcess", timeout: float = 10.0) -> subprocess.Popen:
+    """Start TURNING_BRAIN on `base` and wait (up to `timeout` s) until the base turns."""
+    proc = subprocess.Popen([sys.executable, "-c", TURNING_BRAIN, base.url], stdout=subprocess.PIPE, text=True,
+                            cwd=ROOT)
+    assert proc.stdout.readline().strip() == "moving"
+    t_end = time.monotonic() + timeout
+    while abs(state_once(base.port)["omega"]) < 0.8 and time.monotonic() < t_end:
+        time.sleep(0.05)
+    return proc
+
+
 def kill9(proc: subprocess.Popen) -> float:
     t = time.monotonic()
     os.kill(proc.pid, 9)

@@ -8,8 +8,7 @@ zero); bounds here are generous (the 200 ms figure is bench/deploy.py's)."""
 from __future__ import annotations
 
 import logging
-import subprocess
-import sys
+import math
 import threading
 import time
 
@@ -17,10 +16,10 @@ import numpy as np
 import pytest
 import zmq
 
-from deploy_util import ROOT, BaseProcess, Client, Proxy, RawBrain, cli, free_ports, kill9, state_once
+from deploy_util import BaseProcess, Client, Proxy, RawBrain, free_ports, kill9, start_turning_brain, state_once
 from wmnav_plan.cli.main import main
 from wmnav_plan.deploy import schema
-from wmnav_plan.deploy.brain import BrainConfig, LinkDown, LinkRobot
+from wmnav_plan.deploy.brain import BrainConfig, LinkRobot
 from wmnav_plan.deploy.link import parse_endpoint
 from wmnav_plan.estimation.ekf import PoseEKF
 from wmnav_plan.interfaces import RobotInterrupted, VelocityCommand
@@ -52,32 +51,10 @@ def _turn(robot: LinkRobot, seconds: float, omega: float = 1.0) -> None:
         robot.step(VelocityCommand(0.0, omega))
 
 
-BRAIN_SCRIPT = """
-import sys, time
-from wmnav_plan.deploy.brain import LinkRobot
-from wmnav_plan.deploy.link import parse_endpoint
-from wmnav_plan.estimation.ekf import PoseEKF
-from wmnav_plan.interfaces import RobotInterrupted, VelocityCommand
-r = LinkRobot(parse_endpoint(sys.argv[1]))
-first = r.connect()
-ekf = PoseEKF(); ekf.reset(first.pose_fix.pose, 0.05, 0.05); r.attach(ekf); r.start()
-print("moving", flush=True)
-while True:
-    try:
-        r.step(VelocityCommand(0.0, 1.2))
-    except RobotInterrupted:  # a loaded machine may starve the link for a moment
-        pass
-"""
-
-
 @slow
 def test_kill9_brain_mid_move_stops_the_wheels(base):
-    proc = subprocess.Popen([sys.executable, "-c", BRAIN_SCRIPT, base.url], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    proc = start_turning_brain(base)
     try:
-        assert proc.stdout.readline().strip() == "moving"
-        t_end = time.monotonic() + 10
-        while abs(state_once(base.port)["omega"]) < 0.8 and time.monotonic() < t_end:
-            time.sleep(0.05)
         assert abs(state_once(base.port)["omega"]) >= 0.8, "the brain never got the base turning"
         t_kill = kill9(proc)
         time.sleep(1.0)
@@ -183,7 +160,8 @@ def test_flood_of_commands_and_garbage_is_rejected_at_loop_rate(base):
     assert rej1["malformed"] - rej0["malformed"] > 100
     assert rej1["foreign"] + rej1["no_brain"] > rej0["foreign"] + rej0["no_brain"]
     assert np.hypot(st1["truth"][0] - st0["truth"][0], st1["truth"][1] - st0["truth"][1]) < 0.01
-    assert abs(st1["v"]) < 0.01 and abs(st1["omega"]) < 0.01
+    # nor turned it (the state's v and omega are the noisy wheel odometry: ~0.01 rad/s at rest)
+    assert abs(math.remainder(st1["truth"][2] - st0["truth"][2], 2 * math.pi)) < 0.01
     # the loop went on at a good part of the rate it had just before (a loaded machine slows both)
     assert (s1["ticks"] - s0["ticks"]) / elapsed > 0.3 * base_rate
 
