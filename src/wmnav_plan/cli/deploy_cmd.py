@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from wmnav_plan.deploy.link import DEFAULT_BASE, LinkError, parse_endpoint
+from wmnav_plan.errors import OutputError
 from wmnav_plan.experiment.config import ConfigError, ExperimentConfig, override
 
 log = logging.getLogger(__name__)
@@ -124,27 +125,21 @@ def _episode(args, cfg: ExperimentConfig, robot, first, vlm, usage_meter) -> int
             "panorama": robot.panorama_mode, "house_id": ep.get("house_id"), "scene_id": ep.get("scene_id"),
             "start": ep.get("start")}, indent=1))
     except OSError as e:
-        print(f"wmnav-plan deploy: cannot write to {out}: {e.strerror}", file=sys.stderr)
-        return 2
+        raise OutputError.of(out, e) from None
     agent = make_agent(cfg, vlm, cfg.episodes.seed)
     meter = usage_meter(vlm) if vlm is not None else None
     a = cfg.agent
     print(f"brain -> {args.base}: find a {spec.goal_category} with {a.name}"
           f"{' preset ' + a.preset if a.name == 'wmnav' else ''} ({cfg.vlm.backend} VLM, {cfg.stack.executor} executor, "
           f"{robot.panorama_mode} panorama) -> {out}", flush=True)
-    rec = RunRecorder(out, agent)
-
-    def on_step(r) -> None:
-        rec.on_step(r)
-        if meter is not None:
-            meter.end_step(r.step)
+    rec = RunRecorder(out, agent, meter)
 
     from dataclasses import replace
 
     ex = cfg.stack.execution
     sc = replace(cfg.stack, execution=replace(ex, mpc=replace(ex.mpc, backend=args.mpc_backend)))
     result = run_deploy_episode(robot, first, spec, agent, sc, max_steps=cfg.episodes.max_steps,
-                                on_step=on_step, on_stack=rec.attach)
+                                on_step=rec.on_step, on_stack=rec.attach)
     try:
         result.metrics["deploy"]["base"] = robot.base_stats(timeout=2.0)
     except (TimeoutError, RuntimeError) as e:

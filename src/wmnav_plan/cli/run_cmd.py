@@ -97,17 +97,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"{spec.house.id}: find a {spec.goal_category} with {a.name}"
           f"{' preset ' + a.preset if a.name == 'wmnav' else ''} ({v.backend} VLM, {cfg.stack.executor} executor) "
           f"-> {out}", flush=True)
-    rec = RunRecorder(out, agent)
-
-    def on_step(r) -> None:
-        rec.on_step(r)
-        if meter is not None:
-            meter.end_step(r.step)
+    rec = RunRecorder(out, agent, meter)
 
     try:
         with make_env(cfg) as env:
             result = run_sim_episode(spec, agent, env, cfg.stack, seed=seed, max_steps=cfg.episodes.max_steps,
-                                     on_step=on_step, on_stack=rec.attach)
+                                     on_step=rec.on_step, on_stack=rec.attach)
     finally:
         if hasattr(vlm, "close"):
             vlm.close()

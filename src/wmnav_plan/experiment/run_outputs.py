@@ -40,9 +40,12 @@ def versions() -> dict[str, str]:
 
 
 class RunRecorder:
-    def __init__(self, out: Path, agent) -> None:
+    def __init__(self, out: Path, agent, meter=None) -> None:
+        """`meter`: the VLM's UsageMeter (vlm.backends.factory.usage_meter), told where each
+        step ends, or None."""
         self.out = out
         self.agent = agent
+        self.meter = meter
         self.stack: NavStack | None = None
         self.pano: Panorama | None = None
         self.steps = (out / "steps.jsonl").open("w")
@@ -85,6 +88,8 @@ class RunRecorder:
                                          if rec.action else "")
         print(f"step {k + 1:2d} [{rec.stage}] subtask: {rec.subtask or '-'} | {what} | "
               f"travelled {self.travelled:.1f} m | VLM calls {calls}", flush=True)
+        if self.meter is not None:
+            self.meter.end_step(k)
 
     def _pictures_of_step(self, rec: StepRecord, pano: Panorama | None, snap, values, path, untouched) -> None:
         """panorama_NN.jpg, cvm_NN.png and the video frame of one step (background thread)."""
