@@ -29,7 +29,7 @@ from wmnav_plan.vocabulary import GOAL_NAMES
 from wmnav_plan.vlm.client import VLMClient
 from wmnav_plan.vlm.parsing import FALLBACK_MOVE
 
-from .detect import DETECTORS, DetectorConfig, semantic_views, vlm_locate
+from .detect import DETECTORS, DetectorConfig, semantic_views, sighting_blind_range, vlm_locate
 from .frontier import nearest_frontier
 from .markers import draw_markers
 from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, facing_view, in_success_region
@@ -84,9 +84,8 @@ class _Base:
     def _towards_detection(self, rec: StepRecord, pano) -> PolarAction | None:
         """Detect the goal (the shared detector); stop inside the success region of the
         target cluster on a fresh sighting, or head for the target; None when there is none.
-        Near the target (verify_distance) the view facing it is the one looked at."""
+        Near the target (GoalMemory.look_distance) the view facing it is the one looked at."""
         pose = self.stack.pose
-        gcfg = self.goal_config
         if self.approaching is not None:
             self.goals.approach_ended(*self.approaching, pose)
         self.approaching = None
@@ -134,9 +133,7 @@ class _Base:
             self.goals.reject_in_view(pose, view.yaw_offset, 0.5 * math.radians(view.spec.hfov_deg),
                                       view.spec.max_depth + self.goal_config.merge_radius)
         elif point is not None:
-            low = rec.goal_low if rec.goal_located_by == "box" else None
-            self.goals.add(point, self.k, seen_from=(pose.x, pose.y),
-                           blind_range=0.0 if low is None else view.spec.out_of_view_below(low))
+            self.goals.add(point, self.k, seen_from=(pose.x, pose.y), blind_range=sighting_blind_range(rec, view))
 
 
 @dataclass(frozen=True)

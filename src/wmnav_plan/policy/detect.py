@@ -120,13 +120,12 @@ def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], sc
     """Where the object in a VLM's box (left, top, right, bottom on a 0..scale grid of the
     image) is: the median of the depth points of the box's pixels that lie within its
     BOX_NEAR_PERCENTILE-th percentile of range from the robot, and the height of its lower
-    edge. None with fewer than `min_points` depth returns in the box (all beyond the depth
-    limit, or nearer than its minimum), or fewer returns than pixels outside the depth range
-    (their true range is unknown: a TV beyond the 5 m limit would be put at the wall beside
-    it, a leaf nearer than the minimum anywhere closer)."""
-    h, w = view.depth.shape
-    u0, v0 = int(box[0] * w / scale), int(box[1] * h / scale)
-    u1, v1 = max(u0 + 1, int(math.ceil(box[2] * w / scale))), max(v0 + 1, int(math.ceil(box[3] * h / scale)))
+    edge. When the box holds fewer than `min_points` depth returns, or fewer returns than
+    pixels outside the depth range (their true range is unknown: a TV beyond the 5 m limit
+    would be put at the wall beside it, a leaf nearer than the minimum anywhere closer): a
+    `far` fix along the box's bearing when most of those pixels are beyond the limit, else
+    None."""
+    u0, v0, u1, v1 = _box_pixels(box, view, scale)
     pts = unproject(view, pose)
     inside = pts.hit & (pts.u >= u0) & (pts.u < u1) & (pts.v >= v0) & (pts.v < v1)
     d = view.depth[v0:v1, u0:u1]
@@ -185,8 +184,24 @@ BOX_MARGIN = 0.1
 the box grown by this fraction of the image width on every side."""
 
 
-def _near_box(c: Candidate, box: tuple[int, int, int, int], view: CameraView) -> bool:
+def _box_pixels(box: tuple[int, int, int, int], view: CameraView, scale: int) -> tuple[int, int, int, int]:
+    """Pixel bounds (u0, v0, u1, v1), end-exclusive and at least one pixel wide, of a box on a
+    0..scale grid of the view's image."""
     h, w = view.depth.shape
-    m = BOX_MARGIN * w
-    return (box[0] * w / BOX_SCALE - m <= c.u <= box[2] * w / BOX_SCALE + m
-            and box[1] * h / BOX_SCALE - m <= c.v <= box[3] * h / BOX_SCALE + m)
+    u0, v0 = int(box[0] * w / scale), int(box[1] * h / scale)
+    return u0, v0, max(u0 + 1, int(math.ceil(box[2] * w / scale))), max(v0 + 1, int(math.ceil(box[3] * h / scale)))
+
+
+def _near_box(c: Candidate, box: tuple[int, int, int, int], view: CameraView) -> bool:
+    u0, v0, u1, v1 = _box_pixels(box, view, BOX_SCALE)
+    m = BOX_MARGIN * view.depth.shape[1]
+    return u0 - m <= c.u <= u1 + m and v0 - m <= c.v <= v1 + m
+
+
+def sighting_blind_range(rec, view: CameraView) -> float:
+    """GoalCluster.blind_range of the sighting `vlm_locate` just recorded in `rec`: within it
+    the boxed object is above the image (CameraSpec.out_of_view_below of its lower edge); 0
+    for a sighting not located by a box."""
+    if rec.goal_located_by != "box" or rec.goal_low is None:
+        return 0.0
+    return view.spec.out_of_view_below(rec.goal_low)

@@ -42,7 +42,7 @@ from wmnav_plan.vocabulary import GOAL_NAMES
 from wmnav_plan.world_model.cvm import CuriosityValueMap, CVMConfig
 
 from .markers import draw_markers
-from .detect import DETECTORS, DetectorConfig, semantic_views, vlm_locate
+from .detect import DETECTORS, DetectorConfig, semantic_views, sighting_blind_range, vlm_locate
 from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, facing_view, in_success_region
 from .proposer import ActionProposer, Candidate, ProposerConfig
 from .records import StepRecord, StopReason, summarise_execution
@@ -248,12 +248,12 @@ class WMNavAgent:
 
     # ---------------------------------------------------------------- stages
     def _verify(self, rec: StepRecord, pano: Panorama, navs, located: dict) -> bool:
-        """Near the target (within verify_distance), look at it again: the goal detector on
+        """Near the target (within GoalMemory.look_distance), look at it again: the goal detector on
         the view facing it gives a fresh sighting (or drops the clusters in that view), and
         the robot stops if the target is then inside the success region. Also counts the
         previous move towards a target as a failed approach when it ended outside the stop
         distance. Returns whether a look was taken."""
-        gcfg, pose = self.config.goal, self.stack.pose
+        pose = self.stack.pose
         if self.approaching is not None:
             self.goals.approach_ended(*self.approaching, pose)
         self.approaching = None
@@ -390,9 +390,8 @@ class WMNavAgent:
             if rec.goal_located_by == "far" and self.config.memory == "cvm":
                 self._paint_far(pose, rec.goal_far_point)
             return
-        low = rec.goal_low if rec.goal_located_by == "box" else None
         cluster = self.goals.add(point, self.k, seen_from=(pose.x, pose.y),
-                                 blind_range=0.0 if low is None else view.spec.out_of_view_below(low))
+                                 blind_range=sighting_blind_range(rec, view))
         if cluster is None:  # at a goal given up as out of reach
             self.goal_flag = rec.goal_flag = False
             return

@@ -19,9 +19,8 @@ import json
 import logging
 import math
 import re
-from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Iterator, Literal
+from typing import Any, Literal
 
 from wmnav_plan.vocabulary import PANORAMA_ANGLES
 from wmnav_plan.vlm.jsonish import MISSING, as_bool, as_int, as_text, get_key, read_values, walk
