@@ -2,8 +2,9 @@
 VLM that also sends malformed replies, on the realistic simulator (noisy biased odometry +
 1 Hz pose fixes). Reports crashes (a worker process that died), episodes ended by an exception
 (the episode runner raised, or the agent recorded an error), collisions, failure causes, and
-each worker's resident memory after every episode (growth per 100 episodes from a least-
-squares line over the episodes after the first `--warmup`).
+each worker's resident memory after every episode, taken once the episode's objects are
+dropped and their freed heap handed back (`release_freed_heap`, as the eval workers do); growth
+per 100 episodes from a least-squares line over the episodes after the first `--warmup`.
 
     nice -n 15 python3 bench/soak.py --n 200 --workers 1 --out /tmp/soak.json
 
@@ -85,6 +86,7 @@ def run_one(job) -> dict:
     a crash, seen by the parent)."""
     global _ENV
     index, scene_id, house, ep, size, steps, noise = job
+    from wmnav_plan.experiment.heap import release_freed_heap
     from wmnav_plan.experiment.sim_episode import EpisodeSpec, run_sim_episode
     from wmnav_plan.interfaces import CameraSpec
     from wmnav_plan.policy.presets import build_agent
@@ -109,6 +111,8 @@ def run_one(job) -> dict:
         row.update(exception=f"{type(e).__name__}: {e}", agent_error="", success=False, collisions=0,
                    failure_cause="exception", steps=0, parse_failures=0, vlm_calls=0)
     row["wall_s"] = time.perf_counter() - t0
+    res = agent = vlm = None  # the episode's objects, then its freed heap back to the system (as run_job does)
+    row["heap_released"] = release_freed_heap()
     row["rss_mb"] = rss_mb()
     return row
 

@@ -33,6 +33,7 @@ from multiprocessing.connection import wait
 from typing import Any
 
 from .config import ExperimentConfig, make_agent, make_vlm, needs_vlm
+from .heap import release_freed_heap
 from .sim_episode import FailureCause
 
 log = logging.getLogger(__name__)
@@ -109,10 +110,19 @@ def run_job(job: EpisodeJob, cancel: threading.Event | None = None) -> dict[str,
                               on_step=None if cancel is None else _cancelled_by(cancel))
     except Exception as e:  # noqa: BLE001 - one broken episode must not end the eval
         log.warning("episode %s could not run: %s: %s", ep.episode_id, type(e).__name__, e)
-        return _error_row(ep, seed, f"{type(e).__name__}: {e}", time.perf_counter() - t0)
+        row = _error_row(ep, seed, f"{type(e).__name__}: {e}", time.perf_counter() - t0)
+    else:
+        row = _result_row(res, job, seed, t0)
+        del res  # the episode's stack, before its freed heap goes back to the system
     finally:
         if hasattr(vlm, "close"):
             vlm.close()
+    del agent, vlm
+    release_freed_heap()  # a worker runs episode after episode: see experiment/heap.py
+    return row
+
+
+def _result_row(res, job: EpisodeJob, seed: int, t0: float) -> dict[str, Any]:
     m = res.metrics
     timing: dict[str, list[float]] = {}
     for rec in res.trace.records:

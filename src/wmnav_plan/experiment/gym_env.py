@@ -38,6 +38,7 @@ import numpy as np
 from gymnasium import spaces
 
 from wmnav_plan.control.drive import PolarAction
+from wmnav_plan.experiment.heap import release_freed_heap
 from wmnav_plan.interfaces import CameraSpec, Pose2D
 from wmnav_plan.vocabulary import GOAL_CATEGORIES, PANORAMA_HEADINGS_DEG
 
@@ -100,6 +101,9 @@ class ObjectNavEnv(gymnasium.Env):
             k = int(self.np_random.integers(len(self._episodes)))
         if not 0 <= int(k) < len(self._episodes):
             raise ValueError(f"episode {k} out of range (0..{len(self._episodes) - 1})")
+        if self._stack is not None:  # drop the last episode's stack and hand its freed heap back (experiment/heap.py)
+            self._stack = None
+            release_freed_heap()
         ep = self._episode = self._episodes[int(k)]
         house = self._houses[ep.scene_id]
         env = self._env()
