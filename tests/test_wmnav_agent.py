@@ -518,6 +518,18 @@ def test_read_backs_within_the_tolerance_are_tied_and_a_clearly_better_one_wins(
     assert rec.direction in expected
 
 
+@pytest.mark.parametrize("floor, expected", [(1.0, {0, 5}), (0.0, {3})])
+def test_read_backs_below_the_floor_count_as_equally_explored(floor, expected):
+    """Preset f, everything scored low: direction 3 (away from the only frontier) reads 0.8
+    against 0s, more than the tolerance above them. Below the floor of 1 all count as seen
+    and the frontier decides; without a floor the 0.8 wins."""
+    vlm = ScriptedVLM(predict=predict([[0, 0, 0, 0.8, 0, 0]]), explore_action=explore_first,
+                      plan=always({"subtask": "explore", "goal_flag": False}))
+    rec = agent_for("f", vlm, one_frontier_stack(), tie_floor=floor).step()
+    assert rec.cvm_values[3] > rec.cvm_values[0] + 0.5
+    assert rec.direction in expected
+
+
 def test_the_driven_path_is_visited_and_reads_zero():
     vlm = ScriptedVLM(predict=predict([[5, 9, 5, 5, 5, 5]]), explore_action=explore_first,
                       stop=always({"stop": False}))

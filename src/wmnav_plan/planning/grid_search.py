@@ -38,12 +38,16 @@ class GridPath:
 
 
 def _graph(grid: GridMap):
-    """Sparse 8-connected graph over all cells; edge weights in metres."""
-    free = ~grid.blocked
+    """Sparse 8-connected graph over all cells of a grid map; edge weights in metres."""
+    return _graph_of(~grid.blocked, grid.resolution)
+
+
+def _graph_of(free: np.ndarray, res: float):
+    """Sparse 8-connected graph over the cells of a bool (H, W) `free` mask of cells `res`
+    metres wide; edges only between free cells, weights in metres."""
     h, w = free.shape
     idx = np.arange(h * w).reshape(h, w)
     rows, cols, wts = [], [], []
-    res = grid.resolution
 
     def add(a: np.ndarray, b: np.ndarray, ok: np.ndarray, cost: float) -> None:
         rows.append(a[ok])
@@ -120,6 +124,18 @@ def _refine(grid: GridMap, pts: np.ndarray, spacing: float, rounds: int = 3, tol
             return cand if polyline_length(cand) < polyline_length(best) else best
         best = cand
     return best
+
+
+def cell_distances(free: np.ndarray, resolution: float, start: tuple[int, int],
+                   limit: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Path distances over a bool (H, W) `free` mask from cell `start` (row, col): the same
+    8-connected moves as `shortest_path` (no corner cutting), metres, (H, W), inf where
+    unreachable or beyond `limit` metres; and each cell's predecessor on its path as a flat
+    index (negative for none)."""
+    h, w = free.shape
+    dist, pred = dijkstra(_graph_of(free, resolution), directed=False, indices=start[0] * w + start[1],
+                          return_predecessors=True, limit=limit)
+    return dist.reshape(h, w), pred.reshape(h, w)
 
 
 def shortest_path(grid: GridMap, start: tuple[float, float], goal: tuple[float, float]) -> GridPath:

@@ -54,7 +54,7 @@ class GoalMemoryConfig:
     within it is "close" (needed to stop), metres."""
     standoff: float = 1.3
     """A target seen only from afar is approached to this distance first, metres."""
-    approach_gap: float = 0.4
+    approach_gap: float = 0.55
     """A target seen from close by is approached to this distance, well inside the stop
     distance (its point lies on the object: driving to the point itself ends against it),
     metres."""

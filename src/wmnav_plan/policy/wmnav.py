@@ -74,10 +74,12 @@ class WMNavConfig:
     frontier_weight: float = 0.0
     """Beyond the paper (preset g): weight of the frontier term in the direction choice:
     value = (1 - w) CVM read-back + w 10 F, F in [0, 1] the best frontier of the occupancy map
-    (known free floor next to unknown space) within the direction's sector, weighted by its
-    size and nearness (0 = the paper's read-back alone)."""
+    (known free floor next to unknown space) whose path leaves the robot within the
+    direction's sector, weighted by its size and path distance (0 = the paper's read-back
+    alone)."""
     frontier_range: float = 5.0
-    """Distance scale of the frontier term: a frontier d metres away counts exp(-d / this)."""
+    """Distance scale of the frontier term: a frontier d metres away by path counts
+    exp(-d / this)."""
     frontier_full_cells: int = 40
     """A frontier group of this many cells counts in full; smaller ones in proportion."""
     tie_tolerance: float = 0.5
@@ -87,6 +89,11 @@ class WMNavConfig:
     when every read-back has fallen to 0 (all around seen, scored low or visited) the raw
     score alone decides and the agent goes back and forth between two places that each see
     the other as the best of poor choices (0 = exact ties only)."""
+    tie_floor: float = 1.0
+    """CVM presets: read-backs below this count as this in the tie (a direction whose area is
+    almost all seen and scored low reads a fraction above 0 from the few new cells a fresh
+    look adds: without the floor that fraction beat the frontier term and the agent went back
+    into a room it had just left), 0 = no floor."""
     far_goal_span: float = 4.0
     """A goal boxed beyond the depth limit: the CVM holds 10 along its bearing from 1 m short
     of the limit to this far beyond it, metres (beyond the paper: its goal-visible 10 covers
@@ -327,45 +334,27 @@ class WMNavAgent:
         else:  # every direction blocked: the raw best
             cand = list(range(len(scores)))
         tol = cfg.tie_tolerance if cfg.memory == "cvm" and not rec.goal_views else 0.0
-        top = max(values[i] for i in cand)
-        best = max(cand, key=lambda i: (values[i] >= top - tol - 1e-9, frontier[i], values[i], scores[i], -i))
+        floor = cfg.tie_floor if tol > 0 else -math.inf
+        tied = np.maximum(values, floor)
+        top = max(tied[i] for i in cand)
+        best = max(cand, key=lambda i: (tied[i] >= top - tol - 1e-9, frontier[i], values[i], scores[i], -i))
         if cfg.memory == "text_image":
             self.history.append(f"Step {self.k}: went towards {angles[best]} degrees (score {scores[best]:g}): "
                                 f"{explanations[best] or 'no explanation'}")
         return best, scores, explanations, located
 
     def _frontier_term(self, pano: Panorama, pose) -> np.ndarray:
-        """(K,) per direction, the best frontier group of the occupancy map in its sector
-        (bearing within half the heading spacing): min(1, cells / frontier_full_cells) x
-        exp(-distance / frontier_range); 0 without one."""
-        from scipy import ndimage
+        """(K,) per direction, the best frontier group of the occupancy map a path leaves the
+        robot towards in that direction's sector (policy.frontier.frontier_sectors):
+        min(1, cells / frontier_full_cells) x exp(-path distance / frontier_range); 0 without
+        one. By path, not by straight bearing: a frontier behind a wall drew the robot to
+        the wall's side, and from there back (generated house 6, 19 turn-backs)."""
+        from .frontier import frontier_sectors
 
-        from .frontier import frontier_mask
-
-        cfg, occ = self.config, self.stack.occupancy
-        out = np.zeros(len(pano.views))
-        if occ.state.size == 0:
-            return out
-        labels, n = ndimage.label(frontier_mask(occ), structure=np.ones((3, 3), int))
-        if n == 0:
-            return out
-        idx = np.arange(1, n + 1)
-        sizes = ndimage.sum_labels(np.ones(labels.shape), labels, idx)
-        cents = np.array(ndimage.center_of_mass(np.ones(labels.shape), labels, idx)).reshape(-1, 2)
-        wx = occ.origin[0] + (cents[:, 1] + 0.5) * occ.resolution
-        wy = occ.origin[1] + (cents[:, 0] + 0.5) * occ.resolution
-        d = np.hypot(wx - pose.x, wy - pose.y)
-        value = np.minimum(1.0, sizes / cfg.frontier_full_cells) * np.exp(-d / cfg.frontier_range)
-        for gx, gy in self.dead_ends:
-            value[np.hypot(wx - gx, wy - gy) <= cfg.dead_end_radius] = 0.0
-        bearing = np.arctan2(wy - pose.y, wx - pose.x) - pose.yaw
-        half = math.pi / len(pano.views)
-        for k, v in enumerate(pano.views):
-            gap = np.abs((bearing - v.yaw_offset + math.pi) % (2 * math.pi) - math.pi)
-            inside = gap <= half
-            if inside.any():
-                out[k] = float(value[inside].max())
-        return out
+        cfg = self.config
+        return frontier_sectors(self.stack.occupancy, pose.x, pose.y, pose.yaw,
+                                [v.yaw_offset for v in pano.views], cfg.frontier_full_cells,
+                                cfg.frontier_range, ignore=self.dead_ends, ignore_radius=cfg.dead_end_radius)
 
     def _goal_stage(self, rec: StepRecord, view: CameraView, nav, located: tuple[float, float] | None) -> None:
         """Locate the goal in `view` into the goal clusters. GoalVLM's "not really there" (a
