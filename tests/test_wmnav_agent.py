@@ -295,9 +295,11 @@ def test_a_wrong_far_sighting_is_not_stopped_at():
     assert not rec.stop and agent.goals.clusters == [] and agent.goals.dropped == 1
 
 
-def test_a_miss_from_within_the_blind_distance_keeps_the_target():
-    """0.5 m from a target seen from close by, a look that misses it (the camera no longer
-    shows it) does not drop it; the stop then rests on the earlier close sighting."""
+def test_a_miss_from_within_the_blind_distance_keeps_the_target_but_does_not_stop():
+    """0.5 m from a target seen from close by, a look that misses it does not drop it at once
+    (the pitched camera may not show all of it), but no stop rests on it: each such look
+    counts as a failed approach, and the second gives the target up (a hallucinated goal on
+    the floor is not stopped at)."""
     def goal(req, k):
         return central_marker(req, k) if k == 0 else {"action": 0, "reason": "no bed here", "box": [0, 0, 0, 0]}
     vlm = ScriptedVLM(**goal_scripts(goal))
@@ -305,7 +307,9 @@ def test_a_miss_from_within_the_blind_distance_keeps_the_target():
     gx, gy = agent.step().goal_point  # seen from 1.8 m: close
     agent.stack.pose = Pose2D(gx, gy - 0.5, 0.0)
     rec = agent.step()
-    assert rec.stop and rec.stop_reason == "in_success_region" and agent.goals.dropped == 0
+    assert not rec.stop and rec.goal_unconfirmed and agent.goals.dropped == 0
+    rec = agent.step()
+    assert not rec.stop and agent.goals.dropped == 1 and agent.goals.is_given_up((gx, gy))
 
 
 def test_a_high_object_is_looked_at_from_beyond_where_it_leaves_the_image():

@@ -66,6 +66,9 @@ class StepRecord:
     """Directions where the detector saw the goal this step (indices 0..5)."""
     turned_around: bool = False
     """The explore stage turned around (the move was proposed on an opposite view)."""
+    goal_unconfirmed: bool = False
+    """Inside the success region, the look at the target did not find the goal: no stop,
+    and the approach counts as failed (GoalMemory.approach_failed)."""
     stop: bool = False
     stop_reason: StopReason = StopReason.NONE
     """Why the agent stopped at this step (NONE when it did not)."""

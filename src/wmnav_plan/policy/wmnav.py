@@ -272,12 +272,20 @@ class WMNavAgent:
             return False
         i = facing_view([v.yaw_offset for v in pano.views], pose, (gx, gy))
         rec.stage, rec.goal_flag = "goal", True
-        self._goal_stage(rec, pano.views[i], navs[i], located.get(i))
-        if self.goals.target is not None:
-            rec.goal_point = self.goals.target.point
+        confirmed = self._goal_stage(rec, pano.views[i], navs[i], located.get(i))
+        t = self.goals.target
+        if t is not None:
+            rec.goal_point = t.point
             if in_success_region(self.goals, pose, self.stack.occupancy):
-                rec.stop, rec.stop_reason = True, StopReason.IN_SUCCESS_REGION
-                rec.goal_clusters = self.goals.summary()
+                # a look from inside the region that does not find the goal (it should: a low
+                # object is in view there) stops nothing, and counts as a failed approach: a
+                # target that was a misreading is given up instead of stopped at
+                if confirmed or math.hypot(t.point[0] - pose.x, t.point[1] - pose.y) < t.blind_range:
+                    rec.stop, rec.stop_reason = True, StopReason.IN_SUCCESS_REGION
+                    rec.goal_clusters = self.goals.summary()
+                else:
+                    rec.goal_unconfirmed = True
+                    self.goals.approach_failed(t)
         return True
 
     def _predict(self, rec: StepRecord, pano: Panorama, navs) -> tuple[int, list[float], list[str], dict]:
@@ -356,12 +364,14 @@ class WMNavAgent:
                                 [v.yaw_offset for v in pano.views], cfg.frontier_full_cells,
                                 cfg.frontier_range, ignore=self.dead_ends, ignore_radius=cfg.dead_end_radius)
 
-    def _goal_stage(self, rec: StepRecord, view: CameraView, nav, located: tuple[float, float] | None) -> None:
+    def _goal_stage(self, rec: StepRecord, view: CameraView, nav, located: tuple[float, float] | None) -> bool:
         """Locate the goal in `view` into the goal clusters. GoalVLM's "not really there" (a
         reply of 0 with markers offered), or the camera detector seeing nothing there, from
         beyond blind_distance of the target, drops the clusters in that view and clears the
         flag (closer, the pitched camera may not show the object: a TV on a wall is above
-        its view); no markers to offer (no floor in view) decides nothing."""
+        its view); no markers to offer (no floor in view) decides nothing. Returns whether
+        the look confirms the goal is there: GoalVLM chose a marker (or had none to choose
+        from); the camera detector always confirms (it does not misread)."""
         pose, gcfg = self.stack.pose, self.config.goal
         half = 0.5 * math.radians(view.spec.hfov_deg)
         if self.config.detector == "semantic":
@@ -372,19 +382,23 @@ class WMNavAgent:
         else:
             point, chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
             rec.candidates = [_cand(c) for c in cands]
-            if chosen is None and cands and not self.goals.near_blind(pose):
+            confirmed = chosen is not None or not cands
+            if not confirmed and not self.goals.near_blind(pose):
                 self.goals.reject_in_view(pose, view.yaw_offset, half, view.spec.max_depth + gcfg.merge_radius)
+        if self.config.detector == "semantic":
+            confirmed = True
         if point is None:
             self.goal_flag = rec.goal_flag = False
             if rec.goal_located_by == "far" and self.config.memory == "cvm":
                 self._paint_far(pose, rec.goal_far_point)
-            return
+            return confirmed
         cluster = self.goals.add(point, self.k, seen_from=(pose.x, pose.y),
                                  blind_range=sighting_blind_range(rec, view))
         if cluster is None:  # at a goal given up as out of reach
             self.goal_flag = rec.goal_flag = False
-            return
+            return confirmed
         self.cvm.reset_disc(*cluster.point)
+        return confirmed
 
     def _paint_far(self, pose, at: tuple[float, float]) -> None:
         """The goal is in view beyond the depth limit (at `at` or farther along that bearing):
