@@ -558,3 +558,26 @@ def test_a_move_that_gets_nowhere_marks_a_dead_end():
     assert agent.cvm.value_at(gx, gy) == 0.0
     second = agent.step()  # the same scores: the dead end's direction now reads lower
     assert second.cvm_values[first.direction] < first.cvm_values[first.direction]
+
+
+# -- no way back to where the robot just stood -----------------------------------------------
+def test_exploration_moves_back_to_where_the_robot_just_stood_are_not_offered():
+    from wmnav_plan.policy.proposer import Candidate
+
+    vlm = ScriptedVLM(predict=predict([[5, 5, 5, 5, 5, 5]]), explore_action=explore_first)
+    agent = agent_for("f", vlm, FakeStack())
+    pose = Pose2D(1.0, 0.0, 0.0)
+    agent.stood = [(5.0, 5.0), (0.0, 0.0), (1.0, 0.0)]  # the last entry: this step's own start
+    turn = Candidate(0, 0.0, math.pi, 0.0, 0.0, False, 0.0)
+    back = Candidate(1, 1.0, math.pi, 10.0, 50.0, True, 1.0)          # ends at (0, 0)
+    side = Candidate(2, 1.5, math.pi / 2, 60.0, 50.0, False, 2.0)     # ends at (1, 1.5)
+    out = agent._not_back([turn, back, side], pose)
+    assert [c.number for c in out] == [0, 1] and out[1].theta == side.theta
+    # nothing else left: every move stays on offer
+    assert agent._not_back([turn, back], pose) == [turn, back]
+    # beyond revisit_steps the old place may be gone to again
+    agent.stood = [(0.0, 0.0), (3.0, 3.0), (4.0, 4.0), (1.0, 0.0)]
+    assert agent._not_back([turn, back, side], pose) == [turn, back, side]
+    off = agent_for("f", vlm, FakeStack(), revisit_steps=0)
+    off.stood = [(0.0, 0.0), (1.0, 0.0)]
+    assert off._not_back([turn, back, side], pose) == [turn, back, side]

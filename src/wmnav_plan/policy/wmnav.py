@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -114,6 +114,13 @@ class WMNavConfig:
     """The text-image memory's second image (the travelled path on a top-down map)."""
     semantic_detector: DetectorConfig = field(default_factory=DetectorConfig)
     """Thresholds of the semantic detector (used with detector "semantic")."""
+    revisit_steps: int = 2
+    """Exploration moves do not end where the robot stood at the start of any of the last
+    this-many decision steps (within revisit_radius), unless no other move is left: a view's
+    markers alone sent the robot into a room it had just left and back out, each time the
+    "way into the room" (beyond the paper, every preset; 0 = off)."""
+    revisit_radius: float = 0.6
+    """... within this distance of such a place, metres."""
     turn_around_min_gap_deg: float = 120.0
     """Turn-around: the move is proposed on the best view at least this far from the view
     it abandons, degrees."""
@@ -161,6 +168,8 @@ class WMNavAgent:
         self.approaching: tuple[int, float] | None = None
         """(cluster id, distance at the start) of the last move's approach (None: explored)."""
         self.since_turnaround = 0
+        self.stood: list[tuple[float, float]] = []
+        """The pose estimate's (x, y) at the start of each decision step so far."""
         self.dead_ends: list[tuple[float, float]] = []
         """Goal points of moves that got nowhere (marked visited; frontiers there ignored)."""
         self.history: list[str] = []
@@ -184,6 +193,7 @@ class WMNavAgent:
         pano = stack.observe()
         pose = stack.pose
         rec.pose_est = (pose.x, pose.y, pose.yaw)
+        self.stood.append((pose.x, pose.y))
         rec.timing["observe"] = time.perf_counter() - t
 
         t = time.perf_counter()
@@ -449,6 +459,7 @@ class WMNavAgent:
         cfg, pose = self.config, self.stack.pose
         cands = self.proposer.propose_exploration(nav, view, pose, explored=self.stack.occupancy,
                                                   steps_since_turnaround=self.since_turnaround if allow_turn else -1)
+        cands = self._not_back(cands, pose)
         rec.candidates = [_cand(c) for c in cands]
         real = [c for c in cands if not c.is_turn_around]
         turn = len(real) < len(cands)
@@ -467,6 +478,33 @@ class WMNavAgent:
             return None
         chosen = next(c for c in real if c.number == act.action)
         return PolarAction(chosen.r, chosen.theta)
+
+
+    def _not_back(self, cands: list, pose) -> list:
+        """`cands` without the moves that end where the robot stood at the start of one of
+        the last revisit_steps steps (this one excluded), renumbered 1..n; all of them when
+        that would leave no move."""
+        cfg = self.config
+        back = self.stood[-1 - cfg.revisit_steps:-1] if cfg.revisit_steps > 0 else []
+        if not back:
+            return cands
+
+        def returns(c) -> bool:
+            x, y = c.endpoint(pose)
+            return any(math.hypot(x - bx, y - by) <= cfg.revisit_radius for bx, by in back)
+
+        keep = [c for c in cands if c.is_turn_around or not returns(c)]
+        if not any(not c.is_turn_around for c in keep):
+            return cands
+        n = 0
+        out = []
+        for c in keep:
+            if c.is_turn_around:
+                out.append(c)
+            else:
+                n += 1
+                out.append(replace(c, number=n))
+        return out
 
 
 def _cand(c: Candidate) -> dict:
