@@ -10,8 +10,8 @@
 #   bench/mutation.sh --list                                      # the known modules
 #
 # Each MODULE runs in its own copy of the worktree under ${TMPDIR:-/tmp}/wmnav-mutation/MODULE
-# (the repository is never touched; sim/wmnav_sim is moved to src/ in the copy so that mutmut's
-# src layout finds it), under `nice -n 15`, and prints
+# (the repository is never touched; sim/wmnav_sim and prompts/ (package wmnav_prompts) go to src/ in
+# the copy so that mutmut's src layout finds them), under `nice -n 15`, and prints
 #   MODULE killed K survived S timeout T no_tests U score P %
 # with score = (killed + timeout) / (killed + timeout + survived). The survivors are listed after
 # the score (the copy is kept: `mutmut show NAME` inside it gives a survivor's diff).
@@ -32,7 +32,7 @@ declare -A MOD=(
   [estimation]="src/wmnav_plan/estimation/*|tests/test_ekf.py"
   [measures]="src/wmnav_sim/episodes/measures.py|tests/test_measures.py tests/test_viewpoints.py"
   [viewpoints]="src/wmnav_sim/episodes/viewpoints.py|tests/test_viewpoints.py tests/test_measures.py"
-  [world_model]="src/wmnav_plan/world_model/*|tests/test_cvm.py"
+  [world_model]="src/wmnav_plan/world_model/*|tests/test_cvm.py tests/test_grid.py tests/test_wmnav_agent.py"
   [policy]="src/wmnav_plan/policy/*|tests/test_proposer.py tests/test_wmnav.py tests/test_policy.py"
   [mpc]="src/wmnav_plan/control/mpc.py|tests/test_mpc.py"
   [executor]="src/wmnav_plan/control/executor.py|tests/test_executor.py"
@@ -62,6 +62,7 @@ for m in "$@"; do
   # the worktree's files as they are (tracked and new, not ignored), without build output
   (cd "$ROOT" && git ls-files -co --exclude-standard -z) | (cd "$ROOT" && xargs -0 cp --parents -t "$work" 2>/dev/null || true)
   mv "$work/sim/wmnav_sim" "$work/src/wmnav_sim"
+  cp -r "$work/prompts" "$work/src/wmnav_prompts"   # prompts/ ships as the package wmnav_prompts
   existing=""
   for t in $tests; do [[ -f "$work/$t" ]] && existing="$existing $t"; done
   [[ -n "$existing" ]] || { echo "mutation.sh: no test file of $m exists" >&2; exit 2; }

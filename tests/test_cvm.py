@@ -252,3 +252,187 @@ def test_mark_visited_zeroes_a_band_along_the_path():
     assert cvm.value_at(2.0, 1.0) == 0.0 and cvm.value_at(2.7, 1.0) == 10.0
     cvm.mark_visited([(-3.0, -3.0)])
     assert cvm.value_at(-3.0, -3.0) == 0.0 and cvm.value_at(-3.0, -2.3) == 10.0
+
+
+# ------------------------------------------------------------------ edges and contracts
+def test_config_validation_names_the_config():
+    for bad in (CVMConfig(resolution=0.0), CVMConfig(extent=0.04), CVMConfig(rays_per_view=0),
+                CVMConfig(ray_width=0.0)):
+        with pytest.raises(ValueError, match="invalid CVMConfig"):
+            CuriosityValueMap(bad)
+    # the limits themselves are valid: a one-cell map, a single ray per view
+    assert CuriosityValueMap(CVMConfig(extent=0.05), centre=(0.0, 0.0)).shape == (1, 1)
+    CuriosityValueMap(CVMConfig(rays_per_view=1))
+
+
+def test_an_unplaced_map_is_empty_and_ignores_marks():
+    cvm = CuriosityValueMap()
+    assert cvm.shape == (0, 0) and cvm.array.dtype == np.float32
+    cvm.mark_visited([(1.0, 2.0)])  # before any update: nothing to mark, no error
+    cvm.reset_disc(1.0, 2.0)
+    assert cvm.shape == (0, 0)
+    placed = CuriosityValueMap(centre=(0.0, 0.0))
+    assert placed.array.dtype == np.float32
+    placed.mark_visited(np.zeros((0, 2)))  # an empty path marks nothing
+    assert np.all(placed.array == 10.0)
+
+
+def test_value_at_covers_exactly_the_grid():
+    """Every cell of a 1 m map (edge rows and columns included) reads its own value; one cell
+    beyond any edge reads initial_value."""
+    cvm = CuriosityValueMap(CVMConfig(extent=1.0, resolution=0.1), centre=(0.5, 0.5))
+    cvm.mark_visited([(0.5, 0.5)], radius=2.0)  # the whole map to 0
+    assert cvm.shape == (10, 10) and np.all(cvm.array == 0.0)
+    for x, y in ((0.05, 0.05), (0.95, 0.05), (0.05, 0.95), (0.95, 0.95)):
+        assert cvm.value_at(x, y) == 0.0, (x, y)
+    for x, y in ((-0.05, 0.5), (1.05, 0.5), (0.5, -0.05), (0.5, 1.05)):
+        assert cvm.value_at(x, y) == 10.0, (x, y)
+
+
+def test_ray_angles_span_the_configured_fov_around_the_view():
+    cfg = CVMConfig(rays_per_view=7, ray_span_factor=1.5)
+    cvm = CuriosityValueMap(cfg)
+    nav = open_floor_navs(headings=(60.0,))[0]
+    theta = cvm.ray_angles(nav)
+    half = 0.75 * math.radians(nav.spec.hfov_deg)
+    np.testing.assert_allclose(theta, nav.yaw_offset + np.linspace(-half, half, 7))
+    assert math.isclose(nav.yaw_offset, math.radians(60.0), abs_tol=1e-9)
+
+
+def test_explicit_rays_shorter_than_a_metre_draw_and_zero_rays_do_not():
+    cvm = CuriosityValueMap(centre=(0.0, 0.0))
+    areas = cvm.areas_from_rays((0.0, 0.0), [(np.array([0.0, math.pi / 2]), np.array([0.8, 0.0])),
+                                             (np.array([0.0, math.pi / 2]), np.array([0.0, 2.0]))])
+    cvm.update(areas, [3.0, 5.0])
+    assert cvm.value_at(0.6, 0.0) == 3.0  # a 0.8 m ray along +x
+    assert cvm.value_at(0.0, 1.5) == 5.0  # the 2 m ray of the second direction along +y
+    assert cvm.value_at(0.0, 0.6) == 5.0  # (not the first direction's zero-length ray)
+    assert cvm.value_at(1.2, 0.0) == 10.0 and cvm.value_at(-0.6, 0.0) == 10.0
+    with pytest.raises(ValueError, match="angles"):
+        cvm.areas_from_rays((0.0, 0.0), [(np.zeros(2), np.ones(3))])
+
+
+def test_the_window_holds_every_ray_whole():
+    """Full-range rays in eight directions: no area touches its window's border (nothing is
+    cut off), and each reaches effective_range + ray_width / 2 to within a cell."""
+    cvm = CuriosityValueMap(centre=(0.0, 0.0))
+    p = (0.013, -0.021)
+    angles = np.arange(8) * math.pi / 4
+    areas = cvm.areas_from_rays(p, [(np.array([a]), np.array([10.0])) for a in angles])
+    X, Y = cell_centres(cvm, areas.window)
+    d = np.hypot(X - p[0], Y - p[1])
+    for m in areas.masks:
+        assert not (m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any())
+        assert abs(d[m].max() - 3.2) < cvm.resolution
+
+
+def owners_by_definition(cvm: CuriosityValueMap, areas) -> np.ndarray:
+    """Reference for `owners`: per cell, the covering direction whose heading is nearest to
+    the bearing of the cell centre from the areas' position; -1 where none covers it."""
+    X, Y = cell_centres(cvm, areas.window)
+    bearing = np.arctan2(Y - areas.position[1], X - areas.position[0])
+    out = np.full(X.shape, -1)
+    best = np.full(X.shape, np.inf)
+    for k, (m, yaw) in enumerate(zip(areas.masks, areas.yaws)):
+        gap = np.abs(np.angle(np.exp(1j * (bearing - yaw))))
+        take = m & (gap < best)
+        out[take], best[take] = k, gap[take]
+    return out
+
+
+def test_owners_split_overlaps_by_the_nearest_heading_anywhere():
+    """Off the origin and across the +-pi seam: explicit rays' headings are their circular
+    means, and each covered cell belongs to the nearest one."""
+    cvm = CuriosityValueMap(centre=(0.0, 0.0))
+    p = (1.37, -0.83)
+    fan = np.linspace(-0.6, 0.6, 25)
+    rays = [(2.6 + fan, np.full(25, 2.5)), (math.pi + fan, np.full(25, 2.5)), (-2.4 + fan, np.full(25, 2.0))]
+    areas = cvm.areas_from_rays(p, rays)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (areas.yaws - [2.6, math.pi, -2.4]))), 0.0, atol=1e-9)
+    overlap = areas.masks.sum(axis=0) > 1
+    assert overlap.sum() > 100
+    assert np.array_equal(cvm.owners(areas), owners_by_definition(cvm, areas))
+
+
+def test_a_direction_that_owns_no_cell_reads_its_whole_area():
+    """Two identical directions: the first owns every shared cell (ties go to the first); the
+    second reads the mean over its whole area, not 0 (it is not blocked)."""
+    cvm = CuriosityValueMap(centre=(0.0, 0.0))
+    fan = (np.linspace(-0.3, 0.3, 9), np.full(9, 2.0))
+    areas = cvm.areas_from_rays((0.0, 0.0), [fan, fan])
+    assert not (cvm.owners(areas) == 1).any()
+    cvm.update(areas, [4.0, 9.0])
+    assert cvm.read(areas) == [pytest.approx(4.0), pytest.approx(4.0)]
+
+
+def test_areas_at_the_map_corners_are_cut_to_the_grid():
+    """Near the lower-left and upper-right corners the rays are cut at the map's edge; the edge
+    rows and columns are covered and updated; a position off the map warns and draws nothing."""
+    cvm = CuriosityValueMap(CVMConfig(extent=10.0), centre=(0.0, 0.0))
+    low = cvm.areas_from_rays((-4.8, -4.8), [(np.array([-3 * math.pi / 4]), np.array([2.0]))])
+    cvm.update(low, [2.0])
+    assert low.window[0] == 0 and low.window[2] == 0 and low.masks[0][0, 0]
+    assert cvm.value_at(-4.98, -4.98) == 2.0
+    high = cvm.areas_from_rays((4.8, 4.8), [(np.array([math.pi / 4]), np.array([2.0]))])
+    assert high.masks.shape[1:] == (high.window[1] - high.window[0], high.window[3] - high.window[2])
+    cvm.update(high, [3.0])
+    assert high.window[1] == cvm.shape[0] and high.window[3] == cvm.shape[1]
+    assert cvm.value_at(4.98, 4.98) == 3.0
+
+
+def test_off_the_map_in_one_axis_only_warns(caplog):
+    cvm = CuriosityValueMap(CVMConfig(extent=10.0), centre=(0.0, 0.0))
+    with caplog.at_level("WARNING", logger="wmnav_plan.world_model.cvm"):
+        areas = cvm.areas_from_rays((20.0, 0.0), [(np.array([0.0]), np.array([2.0]))])
+    assert "off the" in caplog.text and not areas.nonempty.any()
+
+
+def test_bad_goal_flags_are_named():
+    cvm = CuriosityValueMap()
+    areas = cvm.areas(open_floor_navs(headings=(0.0, 60.0)), Pose2D(0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="goal flags"):
+        cvm.update(areas, [1.0, 2.0], goal_visible=[True])
+
+
+def polyline_distance(X: np.ndarray, Y: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    d = np.hypot(X - pts[0, 0], Y - pts[0, 1])
+    for a, b in zip(pts[:-1], pts[1:]):
+        ab = b - a
+        t = np.clip(((X - a[0]) * ab[0] + (Y - a[1]) * ab[1]) / float(ab @ ab), 0.0, 1.0)
+        d = np.minimum(d, np.hypot(X - a[0] - t * ab[0], Y - a[1] - t * ab[1]))
+    return d
+
+
+@pytest.mark.parametrize("pts, radius", [([(101.3, 98.7), (102.9, 99.4), (102.2, 101.1)], 0.5),
+                                         ([(100.37, 99.21)], 0.6), ([(95.3, 95.2), (96.1, 95.4)], 0.4)])
+def test_mark_visited_zeroes_what_lies_within_the_radius_and_nothing_else(pts, radius):
+    """Against the distance of every cell centre to the path (map centred far from the world
+    origin; the last path runs along the map's lower-left edge): cells nearer than radius less
+    0.8 cell are 0, cells farther than radius plus 0.8 cell untouched."""
+    cvm = CuriosityValueMap(CVMConfig(extent=10.0, visited_radius=1.5), centre=(100.0, 100.0))
+    pts = np.asarray(pts)
+    cvm.mark_visited(pts, radius=radius)
+    X, Y = cell_centres(cvm, (0, cvm.shape[0], 0, cvm.shape[1]))
+    d = polyline_distance(X, Y, pts)
+    tol = 0.8 * cvm.resolution if len(pts) > 1 else 0.75 * cvm.resolution
+    assert np.all(cvm.array[d < radius - tol] == 0.0)
+    assert np.all(cvm.array[d > radius + tol] == 10.0)
+
+
+def test_reset_disc_uses_its_radius_anywhere_on_the_map():
+    cvm = CuriosityValueMap(CVMConfig(extent=10.0, goal_reset_radius=1.0), centre=(100.0, 100.0))
+    cvm.mark_visited([(100.0, 100.0)], radius=20.0)  # all 0
+    cvm.reset_disc(101.0, 99.0, 0.5)
+    X, Y = cell_centres(cvm, (0, cvm.shape[0], 0, cvm.shape[1]))
+    d = np.hypot(X - 101.0, Y - 99.0)
+    assert np.array_equal(cvm.array == 10.0, d <= 0.5)
+    cvm.reset_disc(95.02, 95.02)  # at the lower-left corner, the default radius
+    d = np.hypot(X - 95.02, Y - 95.02)
+    assert np.array_equal(cvm.array == 10.0, (d <= 1.0) | (np.hypot(X - 101.0, Y - 99.0) <= 0.5))
+
+
+def test_snapshot_places_the_copy():
+    cvm = CuriosityValueMap(CVMConfig(extent=2.0, resolution=0.1), centre=(3.0, -1.0))
+    snap = cvm.snapshot()
+    assert snap.origin == pytest.approx((2.0, -2.0)) and snap.resolution == 0.1
+    assert snap.values.shape == (20, 20)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import heapq
 import logging
 import math
 
@@ -100,8 +101,62 @@ def test_grid_search_straight_line_of_sight() -> None:
 
 def test_grid_search_unreachable() -> None:
     assert math.isinf(shortest_path_length(walled_goal_map(), START, (8.0, 2.0)))
+    res = shortest_path(walled_goal_map(), START, (8.0, 2.0))
+    assert not res.found and res.path.shape == (0, 2) and math.isinf(res.raw_length)
     with pytest.raises(ValueError, match="free cell"):
         shortest_path_length(two_rooms(), START, (2.1, 2.2))  # inside the table
+    with pytest.raises(ValueError, match="start"):
+        shortest_path(two_rooms(), (2.1, 2.2), START)
+
+
+def cell_path_length(free: np.ndarray, src: tuple[int, int], dst: tuple[int, int], res: float) -> float:
+    """Reference: Dijkstra over cell centres, 8-connected, a diagonal step only when the whole
+    2x2 block it crosses is free; metres."""
+    h, w = free.shape
+    dist = {src: 0.0}
+    heap = [(0.0, src)]
+    while heap:
+        d, (i, j) = heapq.heappop(heap)
+        if (i, j) == dst:
+            return d
+        if d > dist[(i, j)]:
+            continue
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                a, b = i + di, j + dj
+                if (di, dj) == (0, 0) or not (0 <= a < h and 0 <= b < w) or not free[a, b]:
+                    continue
+                if di and dj and not (free[i, b] and free[a, j]):
+                    continue
+                nd = d + (math.sqrt(2.0) if di and dj else 1.0) * res
+                if nd < dist.get((a, b), math.inf):
+                    dist[(a, b)] = nd
+                    heapq.heappush(heap, (nd, (a, b)))
+    return math.inf
+
+
+def test_grid_search_raw_length_is_the_8_connected_cell_optimum() -> None:
+    """Start and goal at cell centres in a walled room with an L-shaped wall and a block: the
+    raw length is exactly the 8-connected no-corner-cutting cell distance; the smoothed path
+    starts and ends at the exact points, is shorter and is taut (no vertex can be skipped)."""
+    h, w, res = 40, 50, 0.1
+    blocked = np.zeros((h, w), dtype=bool)
+    blocked[0, :] = blocked[-1, :] = blocked[:, 0] = blocked[:, -1] = True  # outer walls
+    blocked[5:30, 20] = True  # the L: a vertical wall ...
+    blocked[29, 8:21] = True  # ... and its foot
+    blocked[12:18, 30:38] = True  # a block
+    blocked[8, 40] = blocked[9, 41] = True  # two cells touching at a corner only
+    g = GridMap(blocked, res, (-1.0, 0.5))
+    cells = [((10, 10), (10, 30)), ((33, 3), (3, 45)), ((20, 25), (20, 45)), ((3, 25), (35, 12)), ((3, 41), (14, 40))]
+    for src, dst in cells:
+        start, goal = g.to_world(*src), g.to_world(*dst)
+        got = shortest_path(g, start, goal)
+        assert got.raw_length == pytest.approx(cell_path_length(~blocked, src, dst, res), abs=1e-9), (src, dst)
+        assert np.array_equal(got.path[0], start) and np.array_equal(got.path[-1], goal)
+        assert got.length <= got.raw_length
+        assert_collision_free(g, got.path)
+        for k in range(1, len(got.path) - 1):
+            assert not g.segment_free(got.path[k - 1], got.path[k + 1]), (src, dst, k)
 
 
 def test_grid_search_never_steps_through_a_thin_wall_or_a_diagonal_seam() -> None:
