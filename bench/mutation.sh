@@ -78,6 +78,9 @@ for m in "$@"; do
     echo "    not slow"
     echo "    -p"
     echo "    no:cacheprovider"
+    # a mutant's CPU limit is 2 x multiplier x (its tests' time + 1 s): mutmut's 15 gave 3 min per
+    # endless loop in grid_search; 3 still leaves 6x the tests' time
+    echo "timeout_multiplier = 3"
     echo "also_copy ="
     echo "    prompts"
     echo "    bench"

@@ -157,6 +157,20 @@ def test_grid_search_raw_length_is_the_8_connected_cell_optimum() -> None:
         assert_collision_free(g, got.path)
         for k in range(1, len(got.path) - 1):
             assert not g.segment_free(got.path[k - 1], got.path[k + 1]), (src, dst, k)
+    # a one-cell corridor turning right after the first cell and right before the last: every
+    # cell of the path counts, the first and last two included
+    corridor = np.ones((12, 12), dtype=bool)
+    for i, j in [(3, 2), *((2, j) for j in range(2, 11)), *((i, 10) for i in range(3, 10)),
+                 *((9, j) for j in range(3, 10)), (8, 3)]:
+        corridor[i, j] = False
+    g = GridMap(corridor, res)
+    got = shortest_path(g, g.to_world(3, 2), g.to_world(8, 3))
+    assert got.raw_length == pytest.approx(cell_path_length(~corridor, (3, 2), (8, 3), res), abs=1e-9)
+    # three cells round a corner, the end points off the centres (no line of sight past it)
+    s, e = np.array([0.28, 0.38]), np.array([0.38, 0.28])
+    got = shortest_path(g, tuple(s), tuple(e))
+    corner = np.array(g.to_world(2, 2))
+    assert got.raw_length == pytest.approx(np.hypot(*(corner - s)) + np.hypot(*(e - corner)), abs=1e-9)
 
 
 def test_grid_search_never_steps_through_a_thin_wall_or_a_diagonal_seam() -> None:
