@@ -391,10 +391,13 @@ def test_stop_on_a_close_goal_only():
     mid = put(bedroom(480, 640), BED, 0.45, 0.7, 0.35, 0.65)  # 2 m-ish: lower edge at 0.7
     assert ask(vlm, "stop", image(mid))["stop"] is False
     # a TV on a wall: judged by the floor line below it, not by its own lower edge
-    near_tv = put(room(480, 640, F_LIV, W_LIV, horizon=0.9), TV, 0.2, 0.5, 0.2, 0.8)
+    near_tv = put(room(480, 640, F_LIV, W_LIV, horizon=0.95), TV, 0.2, 0.5, 0.2, 0.8)
     far_tv = put(room(480, 640, F_LIV, W_LIV, horizon=0.6), TV, 0.3, 0.45, 0.4, 0.6)
     assert ask(vlm, "stop", image(near_tv), goal="tv_monitor")["stop"] is True
     assert ask(vlm, "stop", image(far_tv), goal="tv_monitor")["stop"] is False
+    # its floor line 0.88 of the way down: about 1.1 m off, outside the success distance
+    tv_11 = put(room(480, 640, F_LIV, W_LIV, horizon=0.88), TV, 0.2, 0.5, 0.2, 0.8)
+    assert ask(vlm, "stop", image(tv_11), goal="tv_monitor")["stop"] is False
 
 
 # -- reply format, tokens, errors -------------------------------------------------------------

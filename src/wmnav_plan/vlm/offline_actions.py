@@ -65,12 +65,14 @@ class ActionConfig:
     """Penalty weight of wall pixels around the end point."""
     unknown_room_prior: float = 0.15
     """P(goal | room) used for floor without a room type."""
-    stop_min_bottom: float = 0.86
+    stop_min_bottom: float = 0.92
     """Stop: the goal's lowest pixel, or the floor line below it (a TV on a wall), at least this
-    far down (0 top, 1 bottom; about 1.1 m with the default camera). With stop_min_frac 0.02,
-    measured on 1497 views of 12 ProcTHOR houses (every goal instance, 8 bearings,
-    0.5-3 m from its footprint): stops at <= 1.0 m in 85% (mean over categories; TV
-    monitors 52%, toilets 75%), at >= 1.2 m in 3%."""
+    far down (0 top, 1 bottom): with the default camera (0.88 m up, pitched 14 degrees down,
+    79 degrees wide at 4:3) the floor 1.0 m ahead images at 0.92, so a base that low is within
+    the 1.0 m success distance. It was 0.86 (the floor 1.13 m ahead; tuned on 1497 views of 12
+    ProcTHOR houses to stop within 1.0 m in 85 % of the views): in the ablation the presets
+    without the two-stage proposer then stopped 1.1-1.5 m from the goal in a third of the
+    ProcTHOR episodes (a: 5 of 15, b: 6); at 0.92, 2 and 2, SR 0.47 -> 0.67 and 0.40 -> 0.67."""
     stop_min_frac: float = 0.02
     """... with at least this fraction of the image covered by the goal."""
 
