@@ -33,7 +33,8 @@ declare -A MOD=(
   [measures]="src/wmnav_sim/episodes/measures.py|tests/test_measures.py tests/test_viewpoints.py"
   [viewpoints]="src/wmnav_sim/episodes/viewpoints.py|tests/test_viewpoints.py tests/test_measures.py"
   [world_model]="src/wmnav_plan/world_model/*|tests/test_cvm.py tests/test_grid.py tests/test_wmnav_agent.py"
-  [policy]="src/wmnav_plan/policy/*|tests/test_proposer.py tests/test_wmnav.py tests/test_policy.py"
+  [policy]="src/wmnav_plan/policy/*|tests/test_proposer.py tests/test_wmnav_agent.py tests/test_trajectory_map.py tests/test_oscillation.py tests/test_outcomes.py tests/test_offline_vlm.py"
+  [policy_wmnav]="src/wmnav_plan/policy/wmnav.py|tests/test_wmnav_agent.py tests/test_proposer.py tests/test_oscillation.py tests/test_outcomes.py"
   [mpc]="src/wmnav_plan/control/mpc.py|tests/test_mpc.py"
   [executor]="src/wmnav_plan/control/executor.py|tests/test_executor.py"
 )

@@ -6,11 +6,12 @@ import logging
 import math
 import time
 
+import casadi as ca
 import numpy as np
 import pytest
 from exec_maps import two_rooms
 
-from wmnav_plan.control.mpc import MPCConfig, MPCController, TimedReference
+from wmnav_plan.control.mpc import NZ, MPCConfig, MPCController, TimedReference, build_nlp, variable_bounds
 from wmnav_plan.interfaces import VelocityCommand
 from wmnav_plan.planning.ompl_planner import OMPLPlanner
 from wmnav_plan.planning.trajopt import TrajectoryOptimizer
@@ -257,3 +258,84 @@ def test_reference_table_matches_sampling_the_reference(trajectory) -> None:
     assert len(runs[0][0]) == len(runs[1][0])
     assert np.abs(runs[0][1][:, :2] - runs[1][1][:, :2]).max() < 1e-3
     assert np.abs(runs[0][0] - runs[1][0]).max() < 1e-4
+
+
+@pytest.mark.parametrize("solver", ["sqp", "fatrop", "ipopt"])
+def test_solving_prints_nothing(solver, capfd) -> None:
+    """A control loop's solver writes nothing to stdout/stderr: not the primary, not the IPOPT
+    fallback (fatrop at one iteration falls back on every tick), not on the first solve."""
+    mpc = MPCController(MPCConfig(horizon=10, solver=solver, max_iter=1 if solver == "fatrop" else 20))
+    capfd.readouterr()
+    mpc.set_reference(straight_west(2.0), t0=0.0)
+    for k in range(3):
+        mpc.step((0.0, 0.0, math.pi), 0.0, 0.0, k * DT)
+    assert mpc.last_status in ("ok", "fallback") and (solver != "fatrop" or mpc.fallbacks == 3)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
+def test_cost_weighs_each_error_and_the_last_stage_by_the_terminal_factor() -> None:
+    """The NLP's cost, evaluated directly: per stage 1..N the weighted squared state error to
+    the reference, the last stage's times terminal_factor, plus the weighted squared controls;
+    the start state's error costs nothing (it is fixed)."""
+    cfg = MPCConfig(horizon=4, w_pos=20.0, w_yaw=1.5, w_v=0.5, w_omega=0.1, w_a=0.05, w_alpha=0.02,
+                    terminal_factor=5.0)
+    nlp = build_nlp(cfg)
+    cost = ca.Function("cost", [nlp["x"], nlp["p"]], [nlp["f"]])
+    n, wx = cfg.horizon, np.array([20.0, 20.0, 1.5, 0.5, 0.1])
+    for stage in range(n + 1):
+        for i in range(5):
+            x, p = np.zeros(NZ * n + 5), np.zeros(5 * (n + 1))
+            x[NZ * stage + i] = 0.1  # an error of 0.1 in one state component at one stage
+            want = 0.0 if stage == 0 else wx[i] * 0.01 * (cfg.terminal_factor if stage == n else 1.0)
+            assert float(cost(x, p)) == pytest.approx(want, abs=1e-12), (stage, i)
+            p[5 * stage + i] = 0.1  # the reference moved there too: no error
+            assert float(cost(x, p)) == pytest.approx(0.0, abs=1e-12), (stage, i)
+    x = np.zeros(NZ * n + 5)
+    x[NZ * 2 + 5], x[NZ * 3 + 6] = 0.2, 0.3  # controls of stages 2 and 3
+    assert float(cost(x, np.zeros(5 * (n + 1)))) == pytest.approx(0.05 * 0.04 + 0.02 * 0.09, abs=1e-12)
+
+
+def test_variable_bounds_limit_speeds_of_stages_one_to_n_and_every_control() -> None:
+    cfg = MPCConfig(horizon=3, v_max=0.5, v_rev=0.1, omega_max=1.5, accel_max=1.0, alpha_max=3.0)
+    lbx, ubx = variable_bounds(cfg)
+    want_lo, want_hi = np.full(NZ * 3 + 5, -np.inf), np.full(NZ * 3 + 5, np.inf)
+    for k in (1, 2, 3):  # stage 0's state is left free (each tick fixes it)
+        want_lo[NZ * k + 3: NZ * k + 5] = (-0.1, -1.5)
+        want_hi[NZ * k + 3: NZ * k + 5] = (0.5, 1.5)
+    for k in (0, 1, 2):
+        want_lo[NZ * k + 5: NZ * k + 7] = (-1.0, -3.0)
+        want_hi[NZ * k + 5: NZ * k + 7] = (1.0, 3.0)
+    assert np.array_equal(lbx, want_lo) and np.array_equal(ubx, want_hi)
+
+
+def test_config_limits() -> None:
+    MPCConfig(horizon=1, backend="c", solver="sqp")  # the smallest horizon; C for sqp
+    for bad, name in ((dict(horizon=0), "horizon"), (dict(dt=0.0), "dt"), (dict(max_iter=0), "max_iter")):
+        with pytest.raises(ValueError, match=name):
+            MPCConfig(**bad)
+
+
+def test_predicted_trajectory_follows_the_exact_unicycle(trajectory) -> None:
+    """The prediction model is the zero-order-hold unicycle: each predicted stage is the
+    previous pose moved along the exact arc of its (v, omega) for dt (RK4 error ~1e-8 m)."""
+    mpc = MPCController(MPCConfig(horizon=20))
+    closed_loop(mpc, trajectory, np.array([1.0, 1.0, 0.3]), 25)
+    assert mpc.last_status == "ok"
+    pred = mpc.predicted
+    assert pred.shape == (21, 5) and np.abs(pred[1:, 4]).max() > 0.2  # a turning prediction
+    for k in range(20):
+        arc = unicycle(pred[k, :3], pred[k + 1, 3], pred[k + 1, 4], mpc.config.dt)
+        np.testing.assert_allclose(pred[k + 1, :3], arc, atol=2e-5)
+
+
+def test_a_fresh_controller_is_idle_at_rest() -> None:
+    mpc = MPCController(MPCConfig(horizon=5, velocity_state="command"))
+    assert (mpc.last_status, mpc.last_solver, mpc.last_solve_ms, mpc.last_iterations) == ("idle", "", 0.0, 0)
+    assert not mpc.done and not mpc.reached and mpc.fallbacks == mpc.failures == mpc.rejections == 0
+    assert mpc.predicted.shape == (6, 5) and not mpc.predicted.any()
+    # "command": the first tick starts from the rest it was built in, not a turn
+    mpc.set_reference(straight_west(3.0), t0=0.0)
+    first = mpc.step((0.0, 0.0, math.pi), 0.0, 0.0, 0.0)
+    assert mpc.last_status == "ok"
+    assert abs(first.omega) <= ALPHA * DT + 1e-6 and abs(first.v) <= ACCEL * DT + 1e-6
