@@ -60,6 +60,86 @@ def test_gridmap_cells_and_clearance() -> None:
     assert 0.0 < lb < 0.3 - 0.05 + 1e-9  # a lower bound of the true 0.25 m to the cell edge
 
 
+def test_clearance_matches_brute_force_and_clearance_at_bounds_it() -> None:
+    """On a random map (origin off zero): clearance is each free centre's distance to the
+    nearest blocked centre or the first centre outside the grid; clearance_at never exceeds a
+    point's true distance to the blocked squares and the grid's edge, is within a quarter cell
+    of it at cell centres, and is negative in blocked cells and outside."""
+    rng = np.random.default_rng(5)
+    h, w, res = 14, 19, 0.1
+    blocked = rng.random((h, w)) < 0.15
+    g = GridMap(blocked, res, origin=(-0.7, 1.3))
+    x0, y0 = g.origin
+    bi, bj = np.nonzero(np.pad(blocked, 1, constant_values=True))  # padded: the outside ring
+    c = g.clearance()
+    assert c.shape == (h, w)
+    for i in range(h):
+        for j in range(w):
+            want = 0.0 if blocked[i, j] else res * float(np.min(np.hypot(bi - 1 - i, bj - 1 - j)))
+            assert c[i, j] == pytest.approx(want, abs=1e-9), (i, j)
+    sq_i, sq_j = np.nonzero(blocked)
+
+    def true_distance(x: float, y: float) -> float:
+        dx = np.maximum(np.maximum(x0 + sq_j * res - x, x - (x0 + (sq_j + 1) * res)), 0.0)
+        dy = np.maximum(np.maximum(y0 + sq_i * res - y, y - (y0 + (sq_i + 1) * res)), 0.0)
+        xmin, ymin, xmax, ymax = g.bounds
+        return min(float(np.min(np.hypot(dx, dy))), x - xmin, xmax - x, y - ymin, ymax - y)
+
+    for x, y in rng.uniform((x0, y0), (x0 + w * res, y0 + h * res), size=(300, 2)):
+        lb, i, j = g.clearance_at(x, y), *g.to_cell(x, y)
+        if blocked[i, j]:
+            assert lb < 0.0
+        else:
+            assert lb <= true_distance(x, y) + 1e-12, (x, y)
+    for i, j in zip(*np.nonzero(~blocked)):
+        x, y = g.to_world(int(i), int(j))
+        assert true_distance(x, y) - 0.25 * res <= g.clearance_at(x, y) <= true_distance(x, y) + 1e-12
+    assert g.clearance_at(x0 - 0.05, y0 + 0.5) < 0.0 and g.clearance_at(x0 + 0.5, y0 + h * res + 0.01) < 0.0
+
+
+def test_safe_fine_is_its_definition() -> None:
+    """Each res/4 sub-cell is safe exactly when the square of half-width res/4 around each of
+    its points lies in free cells inside the grid (the grid's outside is blocked); the extra
+    last row and column are False. Brute force over a random map and safe_points at sub-cell
+    centres."""
+    rng = np.random.default_rng(8)
+    h, w, res = 9, 11, 0.2
+    blocked = rng.random((h, w)) < 0.2
+    g = GridMap(blocked, res, origin=(0.3, -0.4))
+    free = np.pad(~blocked, 1, constant_values=False)  # index + 1
+    fine = g.safe_fine()
+    k = 4
+    assert fine.shape == (k * h + 1, k * w + 1) and not fine[-1].any() and not fine[:, -1].any()
+    want = np.zeros_like(fine)
+    for fi in range(k * h):
+        for fj in range(k * w):
+            rows = range((fi - 1) // k, -(-(fi + 2) // k))  # cells met by [fi - 1, fi + 2) sub-cells
+            cols = range((fj - 1) // k, -(-(fj + 2) // k))
+            want[fi, fj] = all(free[r + 1, c + 1] for r in rows for c in cols)
+    assert np.array_equal(fine, want)
+    fi, fj = np.mgrid[0 : k * h, 0 : k * w]
+    pts = np.stack([0.3 + (fj.ravel() + 0.5) * res / k, -0.4 + (fi.ravel() + 0.5) * res / k], axis=1)
+    assert np.array_equal(g.safe_points(pts), want[:-1, :-1].ravel())
+    # everything beyond the grid on any side is unsafe and invalid (1-8 sub-cells out, the
+    # other coordinate anywhere along the grid)
+    q = res / k
+    xmin, ymin, xmax, ymax = g.bounds
+    out = [(x, y) for d in range(1, 9) for x in np.arange(xmin, xmax, q) for y in (ymin - d * q + 0.01, ymax + d * q - 0.01)]
+    out += [(x, y) for d in range(1, 9) for y in np.arange(ymin, ymax, q) for x in (xmin - d * q + 0.01, xmax + d * q - 0.01)]
+    out = np.asarray(out)
+    assert not g.safe_points(out).any() and not g.points_valid(out).any()
+    assert not any(g.is_valid(x, y) for x, y in out)
+
+
+def test_gridmap_validation() -> None:
+    for bad in (np.zeros(5, dtype=bool), np.zeros((0, 3), dtype=bool)):
+        with pytest.raises(ValueError, match="non-empty 2-D"):
+            GridMap(bad, 0.1)
+    with pytest.raises(ValueError, match="resolution"):
+        GridMap(np.zeros((2, 2), dtype=bool), 0.0)
+    assert GridMap(np.zeros((1, 1), dtype=bool), 0.1).is_valid(0.05, 0.05)  # a one-cell grid
+
+
 def test_segment_free_is_exact_at_corners() -> None:
     blocked = np.zeros((4, 4), dtype=bool)
     blocked[2, 2] = True  # cell [0.2, 0.3) x [0.2, 0.3) at 0.1 m
