@@ -457,3 +457,28 @@ def test_config_validation() -> None:
         PlannerConfig(seed=0)
     with pytest.raises(ValueError, match="attempts"):
         PlannerConfig(attempts=0)
+
+
+def test_plans_on_a_grid_placed_off_the_origin(rooms: GridMap, optimum: float) -> None:
+    """The same rooms with their origin at (-3, 2): OMPL's state space, its validity lookup
+    and the start state all follow the grid's placement."""
+    shifted = GridMap(rooms.blocked, rooms.resolution, (-3.0, 2.0))
+    start, goal = (START[0] - 3.0, START[1] + 2.0), (GOAL[0] - 3.0, GOAL[1] + 2.0)
+    r = OMPLPlanner(PlannerConfig(seed=7)).plan(shifted, start, goal)
+    assert r.status == "ok" and np.allclose(r.path[0], start) and np.allclose(r.path[-1], goal)
+    assert_collision_free(shifted, r.path)
+    assert r.length <= 1.3 * optimum
+
+
+def test_motion_checks_stay_within_half_a_cell_whatever_the_setting() -> None:
+    """validity_resolution = 1 m on a map of one-cell walls: motions are still checked at
+    res/2 at most, so no returned segment crosses a wall."""
+    h, w = 80, 80
+    blocked = np.zeros((h, w), dtype=bool)
+    blocked[:, 20] = blocked[:, 40] = blocked[:, 60] = True
+    blocked[:4, 20] = blocked[-4:, 40] = blocked[:4, 60] = False  # doors at alternate ends
+    g = GridMap(blocked, RES)
+    for seed in (1, 2, 3):
+        r = OMPLPlanner(PlannerConfig(validity_resolution=1.0, seed=seed, attempts=1)).plan(g, (0.5, 2.0), (3.5, 2.0))
+        assert r.success
+        assert_collision_free(g, r.path)
