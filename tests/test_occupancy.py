@@ -413,3 +413,31 @@ def _bench() -> None:
 
 if __name__ == "__main__" and "--bench" in __import__("sys").argv:
     _bench()
+
+
+def test_inflated_unknown_edge_extends_a_partly_mapped_wall_into_unknown_cells():
+    """A wall seen for 0.5 m (occupied) continuing into unknown cells: the unknown cells within
+    `edge` of it are inflated like occupied ones (brute force over cell centres); unknown cells
+    farther than `edge` from every occupied cell are not; edge 0 gives `inflated` exactly."""
+    cfg = OccupancyConfig()
+    res = cfg.resolution
+    state = np.zeros((60, 60), dtype=np.int8)
+    state[:, 30:] = UNKNOWN  # x >= 1.5 m never seen
+    state[20, 20:30] = OCCUPIED  # the wall seen from x 1.0 to 1.5, along y = 1.0
+    state[45, 50] = UNKNOWN  # (unknown already) far from any occupied cell
+    m = OccupancyMap.from_layout(state, (0.0, 0.0), cfg)
+    assert np.array_equal(m.inflated_unknown_edge(0.0), m.inflated)
+    edge = 0.1
+    got = m.inflated_unknown_edge(edge)
+    ii, jj = np.mgrid[0:60, 0:60]
+    occ_c = np.argwhere(state == OCCUPIED)
+    d_occ = np.min(np.hypot(ii[..., None] - occ_c[:, 0], jj[..., None] - occ_c[:, 1]), axis=-1) * res
+    rim = np.argwhere((state == UNKNOWN) & (d_occ <= edge + 1e-9))
+    d_rim = np.min(np.hypot(ii[..., None] - rim[:, 0], jj[..., None] - rim[:, 1]), axis=-1) * res
+    r = cfg.inflation_radius + 0.5 * res
+    want = (d_occ <= r + 1e-9) | (d_rim <= r + 1e-9)
+    assert np.array_equal(got, want)
+    assert rim[:, 1].min() == 30 and rim[:, 1].max() == 31  # the two cells past the wall's end
+    # beyond the wall's mapped end the robot centre is now kept off the wall's line
+    assert got[20, 30 + int(r / res)] and not m.inflated[20, 30 + int(r / res)]
+    assert not got[45, 50] and not got[20, 45]  # unknown cells far from the wall stay free

@@ -10,6 +10,12 @@ and replans if the rest of its path now crosses an inflated obstacle. With `look
 passes within the inflation radius of unknown cells: through space already mapped a new view
 would only repeat what the map holds (each skipped capture is counted in the report).
 
+The unseen rest of a mapped obstacle: unknown cells within `plan_unknown_edge` of an occupied
+cell count as occupied for planning. A door frame or wall end mapped as a few occupied cells
+continues into the unknown cells beside it; planned as free, a path through them grazed it
+(generated episode 7, the first contact of issue 13: a 3.3 m approach past a door frame, the
+pose estimate 0.04 m off).
+
 Turning first: when the planned path leaves in a direction more than `turn_first_deg` from the
 robot's heading, the robot turns in place to it before the trajectory starts. Otherwise the
 optimised trajectory (free within its trust discs, up to trust_radius_max wide where the map
@@ -58,6 +64,10 @@ class ExecutorConfig:
     mpc: MPCConfig = field(default_factory=MPCConfig)
     unknown_is_free: bool = True
     """Whether unknown map cells count as free for planning (see module docstring)."""
+    plan_unknown_edge: float = 0.1
+    """With unknown_is_free, unknown cells within this of an occupied cell count as occupied
+    (inflated like it) for planning, metres: a wall or door frame mapped only in part
+    continues into the unknown cells beside it (see module docstring). 0 = off."""
     goal_tolerance: float = 0.1
     """Reached when the pose estimate is this close to the (snapped) goal, metres."""
     recheck_s: float | None = 1.0
@@ -119,7 +129,7 @@ class OptimisingExecutor:
         """The planning grid from the occupancy map (inflated obstacles; unknown per config),
         padded to contain `extra` (world metres) if it lies outside."""
         occ = self.occupancy
-        blocked = occ.inflated.copy()
+        blocked = occ.inflated_unknown_edge(self.config.plan_unknown_edge if self.config.unknown_is_free else 0.0)
         if not self.config.unknown_is_free:
             blocked |= occ.state < 0
         origin = occ.origin

@@ -291,6 +291,20 @@ class OccupancyMap(Gridded):
                 occ |= unknown & near[ii - a0, jj - b0].astype(bool)
         return np.column_stack(self.frame.centres(ii[occ], jj[occ]))
 
+    def inflated_unknown_edge(self, edge: float) -> np.ndarray:
+        """bool (H, W): `inflated`, plus every cell within the inflation radius (the same
+        kernel) of an unknown cell lying within `edge` metres of an occupied one: a wall or a
+        door frame seen only in part continues into the unknown cells beside it. edge <= 0:
+        a copy of `inflated`."""
+        if edge <= 0 or self._state.size == 0:
+            return self._inflated.copy()
+        occ = (self._state == OCCUPIED).astype(np.uint8)
+        near = cv2.dilate(occ, _disc_kernel(edge / self.resolution), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        rim = ((near > 0) & (self._state == UNKNOWN)).astype(np.uint8)
+        if not rim.any():
+            return self._inflated.copy()
+        return self._inflated | (cv2.dilate(rim, self._kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0)
+
     def snapshot(self) -> OccupancySnapshot:
         return OccupancySnapshot(self.origin, self.resolution, self._state.copy(), self._inflated.copy(),
                                  self._explored.copy(), self._logodds.copy())
