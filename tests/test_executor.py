@@ -425,3 +425,22 @@ def test_planning_keeps_off_the_unknown_continuation_of_a_mapped_wall_end():
     assert np.array_equal(on.blocked[:, :100], off.blocked[:, :100])  # nothing changes on the mapped side
     strict = make(KinematicRobot(Pose2D(0.0, -1.0, 0.0)), occ, unknown_is_free=False).grid()
     assert strict.blocked[150, 180]
+
+
+def test_a_contact_is_marked_on_the_map_ahead_and_the_replan_avoids_it():
+    """A contact no camera saw (the fake robot's, 0.5 m along +x): the map gets occupied cells
+    on the footprint's rim ahead (contact_mark_deg), and the replan's path leaves the straight
+    line round them; with contact_mark_deg=None the map is unchanged and the replan goes straight."""
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0), contact_at=0.5)
+    ex = make(robot, open_map())
+    rep = ex.execute(PolarAction(2.0, 0.0))
+    assert rep.collisions == 1 and rep.reached, rep.detail
+    occ = np.argwhere(ex.occupancy.state == 1)
+    xs, ys = ex.occupancy.frame.centres(occ[:, 0], occ[:, 1])
+    assert len(xs) >= 5 and np.all((xs > 0.5) & (xs < 0.8)) and np.all(np.abs(ys) < 0.2)
+    assert np.max(np.abs(rep.planned_paths[1][:, 1])) > 0.2  # round the marked cells
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0), contact_at=0.5)
+    ex = make(robot, open_map(), contact_mark_deg=None)
+    rep = ex.execute(PolarAction(2.0, 0.0))
+    assert rep.collisions == 1 and not (ex.occupancy.state == 1).any()
+    assert np.max(np.abs(rep.planned_paths[1][:, 1])) < 0.05

@@ -441,3 +441,21 @@ def test_inflated_unknown_edge_extends_a_partly_mapped_wall_into_unknown_cells()
     # beyond the wall's mapped end the robot centre is now kept off the wall's line
     assert got[20, 30 + int(r / res)] and not m.inflated[20, 30 + int(r / res)]
     assert not got[45, 50] and not got[20, 45]  # unknown cells far from the wall stay free
+
+
+def test_mark_contact_marks_the_footprint_rim_ahead_only():
+    """A contact heading +y marks occupied exactly cells on the rim (robot_radius + half a
+    cell) within the half angle of the bearing: none behind or beside, none before a view."""
+    cfg = OccupancyConfig()
+    assert OccupancyMap(cfg).mark_contact(0.0, 0.0, 0.0, 0.5) == 0
+    m = OccupancyMap.from_layout(np.zeros((80, 80), dtype=np.int8), (-2.0, -2.0), cfg)
+    n = m.mark_contact(0.0, 0.0, math.pi / 2, math.radians(45))
+    occ = np.argwhere(m.state == OCCUPIED)
+    assert len(occ) == n >= 5
+    xs, ys = m.frame.centres(occ[:, 0], occ[:, 1])
+    rim = cfg.robot_radius + 0.5 * cfg.resolution
+    assert np.all(np.abs(np.hypot(xs, ys) - rim) <= cfg.resolution * math.sqrt(0.5) + 1e-9)
+    ang = np.degrees(np.arctan2(ys, xs))
+    assert ang.min() > 90 - 45 - 10 and ang.max() < 90 + 45 + 10  # ahead only (a cell's slack)
+    assert ang.min() < 90 - 30 and ang.max() > 90 + 30  # the whole arc
+    assert m.inflated[int((rim + 2.0) / cfg.resolution), 40]  # and inflated like any obstacle

@@ -28,7 +28,7 @@ repeated it.
 Recovery, never an exception: no path -> rotate in place towards the goal and report
 "no_path"; trajectory optimisation failed -> track the OMPL path with a plain time
 parametrisation (counted as a "trajopt" fallback); MPC solver failure -> its IPOPT fallback
-(counted by the MPC), then stop; contact -> stop, back off, integrate a view, replan (at most
+(counted by the MPC), then stop; contact -> mark it on the map (`contact_mark_deg`), stop, back off, integrate a view, replan (at most
 `max_replans`); stuck (no progress) -> back off, rotate, replan; timeout -> stop.
 
 Backing off: the camera looks forward, so the reverse is bounded by the map (`reverse_room`:
@@ -75,6 +75,12 @@ class ExecutorConfig:
     look_into_unknown: bool = True
     """At a recheck, capture only when the rest of the path enters unknown space (see module
     docstring); False = capture at every recheck."""
+    contact_mark_deg: float | None = 45.0
+    """A contact while tracking marks the cells on the footprint's rim within this of the
+    direction of motion occupied, degrees (None = off): what was touched may be invisible to
+    the camera (a dog bed 0.11 m high, below obstacle_min_height's noise band, or inside the
+    blind disc at the start), and a replan on the unchanged map drove into it again (4 to 10
+    contacts in one episode on ProcTHOR houses h0033 and h0022, issue 13)."""
     max_replans: int = 3
     """Replans after a contact, a blocked path or being stuck."""
     stuck_window_s: float = 3.0
@@ -301,6 +307,7 @@ class OptimisingExecutor:
             rep.tracking_errors.append(math.hypot(r[0] - p.x, r[1] - p.y))
             res = d.tick(cmd, rep)
             if res.contacts:
+                self._mark_contact(p, cmd.v)
                 d.stop(rep)
                 return "collision"
             history.append((p.x, p.y, p.yaw))
@@ -318,6 +325,14 @@ class OptimisingExecutor:
                 if self._recheck(ref, d.time - t_start, rep):
                     d.stop(rep)
                     return "blocked"
+
+    def _mark_contact(self, p, v: float) -> None:
+        """Put what a contact while tracking touched on the map (see contact_mark_deg): on the
+        footprint's rim ahead of the motion (behind when reversing)."""
+        if self.config.contact_mark_deg is None:
+            return
+        bearing = p.yaw if v >= 0.0 else p.yaw + math.pi
+        self.occupancy.mark_contact(p.x, p.y, bearing, math.radians(self.config.contact_mark_deg))
 
     def _recheck(self, ref, tau: float, rep: ExecutionReport) -> bool:
         """Look ahead while driving (at reference time tau, s): whether the path is blocked."""

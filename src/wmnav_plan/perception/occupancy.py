@@ -291,6 +291,29 @@ class OccupancyMap(Gridded):
                 occ |= unknown & near[ii - a0, jj - b0].astype(bool)
         return np.column_stack(self.frame.centres(ii[occ], jj[occ]))
 
+    def mark_contact(self, x: float, y: float, bearing: float, half_angle: float) -> int:
+        """Mark as occupied (log-odds at logodds_max, seen) the cells on the robot footprint's
+        rim (robot_radius + half a cell from world (x, y), metres) within half_angle of
+        `bearing` (radians, world frame): what a contact while moving that way touched, when
+        the camera could not map it (too low, or in its blind disc). Later views may clear the
+        cells again like any others. Returns the number of cells marked; 0 before the first view."""
+        if self._frame is None:
+            return 0
+        cfg, res = self.config, self.config.resolution
+        rim = cfg.robot_radius + 0.5 * res
+        n = max(3, int(math.ceil(2 * half_angle * rim / (0.5 * res))) + 1)
+        a = bearing + np.linspace(-half_angle, half_angle, n)
+        xs, ys = x + rim * np.cos(a), y + rim * np.sin(a)
+        self._ensure_covers(float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max()))
+        i, j = self.cells(xs, ys)
+        cells = np.unique(np.stack([i, j], axis=1), axis=0)
+        ii, jj = cells[:, 0], cells[:, 1]
+        self._logodds[ii, jj] = cfg.logodds_max
+        self._zmin[ii, jj] = 0.0
+        self._observed[ii, jj] = True
+        self._refresh()
+        return len(cells)
+
     def inflated_unknown_edge(self, edge: float) -> np.ndarray:
         """bool (H, W): `inflated`, plus every cell within the inflation radius (the same
         kernel) of an unknown cell lying within `edge` metres of an occupied one: a wall or a
