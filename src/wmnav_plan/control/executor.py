@@ -28,8 +28,9 @@ repeated it.
 Recovery, never an exception: no path -> rotate in place towards the goal and report
 "no_path"; trajectory optimisation failed -> track the OMPL path with a plain time
 parametrisation (counted as a "trajopt" fallback); MPC solver failure -> its IPOPT fallback
-(counted by the MPC), then stop; contact -> mark it on the map (`contact_mark_deg`), stop, back off, integrate a view, replan (at most
-`max_replans`); stuck (no progress) -> back off, rotate, replan; timeout -> stop.
+(counted by the MPC), then stop; contact -> mark it on the map (`contact_mark_deg`), stop,
+back off, integrate a view, replan (at most `max_replans`); stuck (no progress) -> back off,
+rotate, replan; timeout -> stop.
 
 Backing off: the camera looks forward, so the reverse is bounded by the map (`reverse_room`:
 no occupied cell, nor an unknown one at a mapped obstacle's edge, within the inflation radius
