@@ -448,6 +448,23 @@ def test_timeout_status_when_budget_too_small() -> None:
     g = GridMap(blocked, RES)
     r = OMPLPlanner(PlannerConfig(time_budget=0.001, attempts=1)).plan(g, (0.5, 5.0), (9.5, 5.0))
     assert r.status == "timeout" and not r.success
+    assert r.path.shape == (0, 2) and math.isinf(r.length) and r.goal_used == (9.5, 5.0)
+    assert math.isfinite(r.solve_ms) and r.solve_ms >= 0.0 and "rrtconnect" in r.detail
+
+
+def test_start_at_and_beyond_the_grid_edges() -> None:
+    """An open 4 x 3 m grid: a start on its lower or left edge is planned from; a start just
+    beyond any edge (within the escape radius of a free cell) is invalid, not escaped; a grid
+    without a free cell has no valid start."""
+    g = GridMap(np.zeros((60, 80), dtype=bool), RES)
+    planner = OMPLPlanner(PlannerConfig(start_escape_radius=0.5))
+    for start in ((1.0, 0.0), (0.0, 1.0)):
+        assert planner.plan(g, start, (3.0, 2.0)).success, start
+    for start in ((-0.05, 1.0), (4.0, 1.0), (1.0, -0.05), (1.0, 3.0), (4.02, 3.02)):
+        r = planner.plan(g, start, (3.0, 2.0))
+        assert r.status == "start_invalid" and "outside" in r.detail, start
+    r = planner.plan(GridMap(np.ones((5, 5), dtype=bool), RES), (0.1, 0.1), (0.2, 0.2))
+    assert r.status == "start_invalid" and "no free cell" in r.detail
 
 
 def test_config_validation() -> None:
