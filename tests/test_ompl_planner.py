@@ -391,6 +391,7 @@ def test_goal_in_collision_snaps_to_nearest_free_cell(rooms: GridMap) -> None:
     cy = (free_i + 0.5) * RES
     nearest = float(np.min(np.hypot(cx - goal[0], cy - goal[1])))
     assert math.hypot(r.goal_used[0] - goal[0], r.goal_used[1] - goal[1]) == pytest.approx(nearest)
+    assert f"goal snapped {nearest:.3f} m" in r.detail
     assert np.allclose(r.path[-1], r.goal_used)
     assert_collision_free(rooms, r.path)
 
@@ -426,7 +427,8 @@ def test_start_in_inflation_escapes(rooms: GridMap) -> None:
     assert r.status == "start_escaped" and r.start_escaped
     assert np.allclose(r.path[0], start)
     assert rooms.is_valid(*r.start_used)
-    assert math.hypot(r.start_used[0] - start[0], r.start_used[1] - start[1]) < 0.15
+    d = math.hypot(r.start_used[0] - start[0], r.start_used[1] - start[1])
+    assert d < 0.15 and f"start escaped {d:.3f} m" in r.detail
     esc = int(np.argmin(np.hypot(*(r.path - np.asarray(r.start_used)).T)))
     assert_collision_free(rooms, r.path, skip_first=esc)
 
@@ -474,6 +476,11 @@ def test_config_validation() -> None:
         PlannerConfig(seed=0)
     with pytest.raises(ValueError, match="attempts"):
         PlannerConfig(attempts=0)
+    for name in ("time_budget", "validity_resolution", "interpolation_spacing"):
+        with pytest.raises(ValueError, match=name):
+            PlannerConfig(**{name: 0.0})
+    with pytest.raises(ValueError, match="ompl_log_level.*warn"):
+        PlannerConfig(ompl_log_level="loud")
 
 
 def test_plans_on_a_grid_placed_off_the_origin(rooms: GridMap, optimum: float) -> None:
