@@ -70,7 +70,8 @@ def closed_loop(mpc: MPCController, ref, start: np.ndarray, max_steps: int, t0: 
 
 
 def test_tracks_trajectory_with_initial_offset_and_stops(default_mpc, trajectory) -> None:
-    mpc = default_mpc
+    mpc = default_mpc  # shared with test_fallback_on_corrupt_warm_start: counters from zero whatever the order
+    mpc.fallbacks = mpc.failures = 0
     start = np.array([1.05, 0.96, 0.3 + 0.1])
     errs, cmds, ms, final = closed_loop(mpc, trajectory, start, int(trajectory.duration / DT) + 60)
     assert mpc.done and mpc.reached
@@ -198,7 +199,7 @@ def test_config_validation() -> None:
         MPCConfig(reference_step=-0.1)
 
 
-@pytest.mark.parametrize("corrupt", ["bounds", "dynamics", "nan"])
+@pytest.mark.parametrize("corrupt", ["bounds", "below", "dynamics", "nan"])
 def test_successful_solve_breaking_dynamics_or_bounds_is_rejected(trajectory, monkeypatch, corrupt) -> None:
     """A primary solve that reports success on a solution that breaks a speed bound, the
     dynamics or finiteness is rejected (counted) and IPOPT's solution is used instead."""
@@ -214,6 +215,8 @@ def test_successful_solve_breaking_dynamics_or_bounds_is_rejected(trajectory, mo
             return ok
         if corrupt == "bounds":
             self.x[7 * 3 + 3] = mpc.config.v_max + 0.2  # stage 3's speed over the limit
+        elif corrupt == "below":
+            self.x[7 * 2 + 6] = -mpc.config.alpha_max - 0.2  # stage 2's angular acceleration under it
         elif corrupt == "dynamics":
             self.g[7] = 0.01  # a 1 cm dynamics residual
         else:
@@ -226,6 +229,28 @@ def test_successful_solve_breaking_dynamics_or_bounds_is_rejected(trajectory, mo
     assert mpc.last_solver == "ipopt" and mpc.last_status == "fallback"
     assert 0.0 <= cmd.v <= mpc.config.v_max and abs(cmd.v - first.v) <= ACCEL * DT + 1e-6
     assert np.all(mpc.predicted[:, 3] <= mpc.config.v_max + 1e-6)
+    mpc.step((1.0, 1.0, 0.3), cmd.v, cmd.omega, 0.2)  # each rejection counts
+    assert mpc.rejections == 2 and mpc.fallbacks == 2
+
+
+def test_a_solver_raising_falls_back_and_is_logged(trajectory, monkeypatch, caplog) -> None:
+    mpc = MPCController(MPCConfig(horizon=10))
+    mpc.set_reference(trajectory, t0=0.0)
+    first = mpc.step((1.0, 1.0, 0.3), 0.0, 0.0, 0.0)
+    assert mpc.last_status == "ok" and 1 <= mpc.last_iterations <= mpc.config.max_iter
+    solve = type(mpc._primary).__call__
+
+    def raising(self):
+        if self is mpc._primary:
+            raise RuntimeError("qrqp: bad input")
+        return solve(self)
+
+    monkeypatch.setattr(type(mpc._primary), "__call__", raising)
+    with caplog.at_level(logging.WARNING, logger="wmnav_plan.control.mpc"):
+        cmd = mpc.step((1.0, 1.0, 0.3), first.v, first.omega, 0.1)
+    assert "qrqp: bad input" in caplog.text
+    assert mpc.last_status == "fallback" and mpc.fallbacks == 1 and mpc.rejections == 0
+    assert math.isfinite(cmd.v) and mpc.last_iterations >= 1
 
 
 def test_velocity_state_command_starts_from_the_last_command() -> None:
