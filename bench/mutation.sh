@@ -7,6 +7,10 @@
 #   bench/mutation.sh planning estimation measures viewpoints     # the issue-15 set
 #   bench/mutation.sh gridmap grid_search ompl_planner trajopt     # planning/ file by file
 #                                                                  # (trajopt: ~1400 mutants, CasADi tests: hours)
+#   bench/mutation.sh world_model mpc policy                      # (mpc: ~1200 mutants, ~10 s each
+#                                                                  #  under load; test_mpc_codegen left
+#                                                                  #  out: it compiles C per mutant)
+#   bench/mutation.sh policy_wmnav                                # policy/wmnav.py alone
 #   bench/mutation.sh --list                                      # the known modules
 #
 # Each MODULE runs in its own copy of the worktree under ${TMPDIR:-/tmp}/wmnav-mutation/MODULE
