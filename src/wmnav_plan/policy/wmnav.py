@@ -18,10 +18,14 @@ bare goal); two-stage proposer off (exploration markers only; a stopping VLM dec
 whether to stop). Beyond the paper (preset g): `frontier_weight` adds the unexplored share of
 each direction's area (the explored layer of the occupancy map) to the CVM read-back.
 Beyond the paper in every CVM preset (d-g), each with its own setting: directions whose
-read-backs are within `tie_tolerance` of the best are tied and the frontier term decides
-(when everything around has been scored low or visited, the raw score alone sent the robot
-back and forth); a goal GoalVLM boxes beyond the depth limit keeps 10 along its bearing in
-the CVM (`far_goal_span`); visited paths and dead ends read 0 (world_model.cvm).
+read-backs are within `tie_tolerance` of the best (read-backs below `tie_floor` counting as
+that floor) are tied and the frontier term decides (when everything around has been scored
+low or visited, the raw score alone sent the robot back and forth); the frontier term
+weighs each frontier group by the path to it and counts it for the heading that path leaves
+by (policy.frontier.frontier_sectors); a goal GoalVLM boxes beyond the depth limit keeps 10
+along its bearing in the CVM (`far_goal_span`); visited paths and dead ends read 0
+(world_model.cvm). Beyond the paper in every preset: exploration moves that would end where
+the robot stood at the start of one of the last `revisit_steps` steps are not offered.
 """
 
 from __future__ import annotations
