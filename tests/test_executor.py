@@ -410,15 +410,15 @@ def test_looks_ahead_only_while_the_path_ahead_enters_unknown_space():
 def test_planning_keeps_off_the_unknown_continuation_of_a_mapped_wall_end():
     """A door frame mapped as a short wall stub ending in unknown cells (issue 13's first
     contact): with unknown_is_free the cells beside the stub's unknown continuation are
-    blocked for planning (plan_unknown_edge, 0.1 m = 2 cells), far unknown cells stay free;
-    plan_unknown_edge=0 plans with the mapped stub alone."""
+    blocked for planning (plan_unknown_edge 0.1 m = 2 cells), far unknown cells stay free;
+    the default (0) plans with the mapped stub alone."""
     state = np.zeros((200, 200), dtype=np.int8)
     state[:, 110:] = -1  # x >= 0.5 m unknown
     state[100, 100:110] = 1  # the stub: x 0.0-0.5 m along y = 0.0-0.05, ending where the map does
     occ = OccupancyMap.from_layout(state, (-5.0, -5.0))
     reach = int(occ.config.inflation_radius / occ.resolution + 0.5)  # cells the inflation adds
-    on = make(KinematicRobot(Pose2D(0.0, -1.0, 0.0)), occ).grid()
-    off = make(KinematicRobot(Pose2D(0.0, -1.0, 0.0)), occ, plan_unknown_edge=0.0).grid()
+    on = make(KinematicRobot(Pose2D(0.0, -1.0, 0.0)), occ, plan_unknown_edge=0.1).grid()
+    off = make(KinematicRobot(Pose2D(0.0, -1.0, 0.0)), occ).grid()  # the default: off
     assert off.blocked[100, 109 + reach] and not off.blocked[100, 110 + reach]
     assert on.blocked[100, 111 + reach] and not on.blocked[100, 112 + reach]  # 2 unknown cells more
     assert not on.blocked[150, 180] and not off.blocked[150, 180]  # unknown, far from the stub

@@ -10,8 +10,8 @@ and replans if the rest of its path now crosses an inflated obstacle. With `look
 passes within the inflation radius of unknown cells: through space already mapped a new view
 would only repeat what the map holds (each skipped capture is counted in the report).
 
-The unseen rest of a mapped obstacle: unknown cells within `plan_unknown_edge` of an occupied
-cell count as occupied for planning. A door frame or wall end mapped as a few occupied cells
+The unseen rest of a mapped obstacle (off by default, see the field): unknown cells within
+`plan_unknown_edge` of an occupied cell count as occupied for planning. A door frame or wall end mapped as a few occupied cells
 continues into the unknown cells beside it; planned as free, a path through them grazed it
 (generated episode 7, the first contact of issue 13: a 3.3 m approach past a door frame, the
 pose estimate 0.04 m off).
@@ -65,10 +65,12 @@ class ExecutorConfig:
     mpc: MPCConfig = field(default_factory=MPCConfig)
     unknown_is_free: bool = True
     """Whether unknown map cells count as free for planning (see module docstring)."""
-    plan_unknown_edge: float = 0.1
+    plan_unknown_edge: float = 0.0
     """With unknown_is_free, unknown cells within this of an occupied cell count as occupied
     (inflated like it) for planning, metres: a wall or door frame mapped only in part
-    continues into the unknown cells beside it (see module docstring). 0 = off."""
+    continues into the unknown cells beside it (see module docstring). 0 = off, the default:
+    0.1 removed generated episode 7's contacts but 3 of the dataset's 15 episodes then failed
+    (stuck, false-positive stop; SR 1.00 -> 0.80, SPL 0.581 -> 0.461, bench/collisions.py)."""
     goal_tolerance: float = 0.1
     """Reached when the pose estimate is this close to the (snapped) goal, metres."""
     recheck_s: float | None = 1.0
