@@ -60,9 +60,20 @@ def test_dataset_prefix_is_stable_across_limits(abl, tmp_path):
         abl.ensure_dataset(abl.DatasetSpec("generated", seed=2, generated=10), out, 1)
 
 
-def test_procthor_houses_from_the_shared_directory(abl, tmp_path):
-    if not abl.SHARED.is_dir():
-        pytest.skip("no shared ProcTHOR houses on this machine")
+def test_procthor_houses_from_the_shared_directory(abl, tmp_path, monkeypatch):
+    """A shared directory beside the checkout is read file by file (a stand-in directory with
+    two of the shipped houses, so the test runs on a fresh clone as well)."""
+    import shutil
+
+    import wmnav_sim
+
+    shipped = Path(wmnav_sim.__file__).parent / "data" / "procthor_houses"
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    for name in ("h0002.json", "h0000.json"):
+        shutil.copy(shipped / name, shared / name)
+    monkeypatch.setattr(abl, "SHARED", shared)
+    assert [n for n, _ in abl.procthor_sources()] == ["h0000", "h0002"]
     sid, house = next(iter(abl.house_stream(abl.DatasetSpec("procthor"), tmp_path / "episodes.json.gz")))
     assert sid.endswith(".json") and (tmp_path / sid).resolve() == (abl.SHARED / Path(sid).name).resolve()
     assert len(house.rooms) >= 1
