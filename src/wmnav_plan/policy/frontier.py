@@ -14,6 +14,10 @@ from wmnav_plan.interfaces import wrap_angle
 from wmnav_plan.perception.occupancy import OccupancyMap
 from wmnav_plan.planning.grid_search import cell_distances
 
+BLIND_RADIUS = 1.2
+"""Paths from the robot may also run over unknown (not occupied) cells this close to it,
+metres: the floor under and just around a pitched camera is never seen."""
+
 
 def frontier_mask(occ: OccupancyMap) -> np.ndarray:
     """bool (H, W): known-free, non-inflated cells with an unknown 4-neighbour."""
@@ -56,7 +60,7 @@ def path_distances(free: np.ndarray, start: tuple[int, int], max_iter: int = 200
 
 
 def nearest_frontier(occ: OccupancyMap, x: float, y: float, min_size: int = 8,
-                     min_distance: float = 0.5, blind_radius: float = 1.2) -> tuple[float, float] | None:
+                     min_distance: float = 0.5, blind_radius: float = BLIND_RADIUS) -> tuple[float, float] | None:
     """World (x, y) of the centre cell of the nearest frontier group (>= min_size cells) at
     least min_distance metres away by path, or None when none is reachable. Paths run over
     known free cells, and over not-occupied cells within blind_radius of the robot (the floor
@@ -87,7 +91,7 @@ def nearest_frontier(occ: OccupancyMap, x: float, y: float, min_size: int = 8,
 
 
 def frontier_sectors(occ: OccupancyMap, x: float, y: float, yaw: float, headings, full_cells: int,
-                     scale: float, lead: float = 1.5, blind_radius: float = 1.2,
+                     scale: float, lead: float = 1.5, blind_radius: float = BLIND_RADIUS,
                      ignore=(), ignore_radius: float = 0.0, coarsen: int = 2) -> np.ndarray:
     """(K,) per robot-frame heading (radians): the best frontier group whose path from the
     robot leaves it in that heading's sector (the nearest heading to the bearing of the

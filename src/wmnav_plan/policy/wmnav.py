@@ -47,6 +47,7 @@ from wmnav_plan.world_model.cvm import CuriosityValueMap, CVMConfig
 
 from .markers import draw_markers
 from .detect import DETECTORS, DetectorConfig, semantic_views, sighting_blind_range, vlm_locate
+from .frontier import frontier_sectors
 from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, facing_view, in_success_region
 from .proposer import ActionProposer, Candidate, ProposerConfig
 from .records import StepRecord, StopReason, summarise_execution
@@ -371,8 +372,6 @@ class WMNavAgent:
         min(1, cells / frontier_full_cells) x exp(-path distance / frontier_range); 0 without
         one. By path, not by straight bearing: a frontier behind a wall drew the robot to
         the wall's side, and from there back (generated house 6, 19 turn-backs)."""
-        from .frontier import frontier_sectors
-
         cfg = self.config
         return frontier_sectors(self.stack.occupancy, pose.x, pose.y, pose.yaw,
                                 [v.yaw_offset for v in pano.views], cfg.frontier_full_cells,
@@ -389,7 +388,7 @@ class WMNavAgent:
         pose, gcfg = self.stack.pose, self.config.goal
         half = 0.5 * math.radians(view.spec.hfov_deg)
         if self.config.detector == "semantic":
-            point = located
+            point, confirmed = located, True
             rec.goal_located_by = "camera" if point is not None else ""
             if point is None and not self.goals.near_blind(pose):
                 self.goals.reject_in_view(pose, view.yaw_offset, half, self.config.semantic_detector.max_range)
@@ -399,8 +398,6 @@ class WMNavAgent:
             confirmed = chosen is not None or not cands
             if not confirmed and not self.goals.near_blind(pose):
                 self.goals.reject_in_view(pose, view.yaw_offset, half, view.spec.max_depth + gcfg.merge_radius)
-        if self.config.detector == "semantic":
-            confirmed = True
         if point is None:
             self.goal_flag = rec.goal_flag = False
             if rec.goal_located_by == "far" and self.config.memory == "cvm":
@@ -497,18 +494,11 @@ class WMNavAgent:
             x, y = c.endpoint(pose)
             return any(math.hypot(x - bx, y - by) <= cfg.revisit_radius for bx, by in back)
 
-        keep = [c for c in cands if c.is_turn_around or not returns(c)]
-        if not any(not c.is_turn_around for c in keep):
+        real = [c for c in cands if not c.is_turn_around and not returns(c)]
+        if not real:
             return cands
-        n = 0
-        out = []
-        for c in keep:
-            if c.is_turn_around:
-                out.append(c)
-            else:
-                n += 1
-                out.append(replace(c, number=n))
-        return out
+        turn = [c for c in cands if c.is_turn_around]  # number 0, first
+        return turn + [replace(c, number=n) for n, c in enumerate(real, 1)]
 
 
 def _cand(c: Candidate) -> dict:
