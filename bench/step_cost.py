@@ -54,7 +54,7 @@ HOOKS: list[tuple[str, str, str]] = [
     ("wmnav_sim.env", "SimEnv.step", "physics"),
     ("wmnav_sim.world.camera", "Camera.render", "render"),
     ("pybullet", "getCameraImage", "gl"),
-    ("pybullet", "stepSimulation", "step_simulation"),
+    ("pybullet", "stepSimulation", "step_simulation"),  # a leaf: see StageTimer.wrap_leaf
     ("wmnav_plan.perception.depth", "unproject", "depth_to_points"),
     ("wmnav_plan.perception.occupancy", "OccupancyMap.integrate", "integrate"),
     ("wmnav_plan.perception.navigability", "compute_navigability", "navigability"),
@@ -77,6 +77,8 @@ HOOKS: list[tuple[str, str, str]] = [
     ("wmnav_plan.estimation.ekf", "PoseEKF.step", "ekf"),
     ("wmnav_plan.experiment.run_outputs", "RunRecorder.on_step", "recording"),
 ]
+LEAF_STAGES = frozenset({"step_simulation"})
+"""Stages timed by StageTimer.wrap_leaf."""
 STAGES = list(dict.fromkeys(h[2] for h in HOOKS))
 
 
@@ -116,6 +118,27 @@ class StageTimer:
         timed.__wrapped_stage__ = stage  # type: ignore[attr-defined]
         return timed
 
+    def wrap_leaf(self, stage: str, fn):
+        """A cheaper wrapper for a stage called thousands of times a step that calls no other
+        stage (pybullet's stepSimulation): the full wrapper's own ~20 us per call would add
+        ~50 ms to a step's measured time."""
+        timer, clock = self, time.perf_counter
+
+        def timed(*a, **k):
+            t0 = clock()
+            try:
+                return fn(*a, **k)
+            finally:
+                el = clock() - t0
+                timer.incl[stage] += el
+                timer.calls[stage] += 1
+                if timer.frames:
+                    timer.frames[-1][2] += el
+                    timer.excl["/".join([f[0] for f in timer.frames] + [stage])] += el
+
+        timed.__wrapped_stage__ = stage  # type: ignore[attr-defined]
+        return timed
+
 
 def install_hooks(timer: StageTimer) -> list[str]:
     """Wrap every hook target that exists; returns the hooks installed."""
@@ -136,7 +159,7 @@ def install_hooks(timer: StageTimer) -> list[str]:
         orig = getattr(owner, name, None) if owner is mod else owner.__dict__.get(name)
         if orig is None:
             continue
-        wrapped = timer.wrap(stage, orig)
+        wrapped = (timer.wrap_leaf if stage in LEAF_STAGES else timer.wrap)(stage, orig)
         setattr(owner, name, wrapped)
         if owner is mod and not modname == "pybullet":  # functions imported by name elsewhere
             for other in list(sys.modules.values()):
@@ -337,6 +360,7 @@ def main(argv: list[str] | None = None) -> int:
                      "trees": {}}
     for label, _ in trees:
         results["trees"][label] = {"scenarios": {}}
+    args.out.parent.mkdir(parents=True, exist_ok=True)  # the profile is written beside it first
     with tempfile.TemporaryDirectory(prefix="step_cost_drv_") as tmpd:
         tmp = Path(tmpd)
         first = True
@@ -366,7 +390,6 @@ def main(argv: list[str] | None = None) -> int:
             for label, tree in trees:
                 print(f"[{label}] README command ...", file=sys.stderr, flush=True)
                 results["trees"][label]["readme"] = time_readme(tree, _env_for(tree, tmp))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1))
     print_table(results)
     print(f"\nwrote {args.out}")
