@@ -54,8 +54,10 @@ class SimConfig:
     """Footprint, limits and control period."""
     drive: DriveConfig = field(default_factory=DriveConfig)
     """Wheel/caster geometry and motor limits."""
-    physics_hz: float = 240.0
-    """Physics rate, steps per second."""
+    physics_hz: float = 120.0
+    """Physics rate, steps per second. 120 Hz: at the robot's 0.5 m/s the drive, the contacts
+    and the odometry are indistinguishable from 240 Hz in the tests, and physics is the largest
+    cost of a decision step (issue 12; bench/step_cost.py, bench/sim_timing.py)."""
     renderer: str = "auto"
     """"auto", "tiny" or "egl" (see world.camera.RenderConfig)."""
     near: float = 0.1

@@ -111,7 +111,8 @@ class BaseHardware(Protocol):
 @dataclass(frozen=True)
 class BaseConfig:
     period_s: float = 1.0 / 48.0
-    """Loop period (odometry and state rate 48 Hz, five 240 Hz physics steps), seconds."""
+    """Loop period (odometry and state rate 48 Hz), seconds. The simulated base advances its
+    physics by the period, carrying a fraction of a physics step over to the next one."""
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
     panorama: str = "spin"
     """"spin" (turn in place, one camera) or "rig" (six views at once, simulation only)."""

@@ -38,6 +38,8 @@ class SimBase:
         self._seq = 0
         self._odom_t = 0.0
         self._frozen_until = -1.0
+        self._carry = 0.0
+        """Physics steps owed to the wall clock: a period need not be a whole number of them."""
         self._episode = {"house": house_to_dict(house), "start": [float(a) for a in start],
                          "goal_category": goal_category, "episode_id": episode_id, "scene_id": scene_id,
                          "geodesic_distance": geodesic_distance, "house_id": house.id}
@@ -47,7 +49,10 @@ class SimBase:
         return self.env.time
 
     def advance(self, v: float, omega: float, dt: float) -> None:
-        res = self.env.advance(VelocityCommand(v, omega), round(dt * self.env.config.physics_hz))
+        owed = self._carry + dt * self.env.config.physics_hz
+        n = max(1, math.floor(owed + 1e-9))
+        self._carry = owed - n
+        res = self.env.advance(VelocityCommand(v, omega), n)
         if res.pose_fix is not None:
             self._fix = res.pose_fix
         if self.env.time < self._frozen_until:
