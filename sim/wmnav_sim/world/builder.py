@@ -174,12 +174,12 @@ def build_house(house: House, client: int, mesh_dir: Path, seed: int = 0) -> Bui
     cx, cy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0
     hx, hy = (xmax - xmin) / 2.0 + 5.0, (ymax - ymin) / 2.0 + 5.0
 
+    # No visual shape: the floor meshes cover every pixel the ground could show (measured: no
+    # pixel of depth or label changed in 72 views of 4 houses), and drawing it under them cost
+    # ~10 ms of a 320x240 view's ~55 ms (TinyRenderer), with EGL z-fighting to guard against.
     ground_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[hx, hy, 0.05], physicsClientId=client)
-    ground_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[hx, hy, 0.05], rgbaColor=[0.35, 0.37, 0.35, 1],
-                                     physicsClientId=client)
-    world.ground = p.createMultiBody(0.0, ground_col, ground_vis, [cx, cy, -0.05], physicsClientId=client)
+    world.ground = p.createMultiBody(0.0, ground_col, -1, [cx, cy, -0.05], physicsClientId=client)
     p.changeDynamics(world.ground, -1, lateralFriction=1.0, physicsClientId=client)
-    world.labels[world.ground] = SemanticLabel("floor")
 
     for k, room in enumerate(house.rooms):
         rng = _rng(seed, "room:" + room.id)

@@ -50,8 +50,9 @@ class RenderConfig:
     near: float = 0.1
     """Near clipping plane, metres: below the robot's radius (nothing the camera can face is
     nearer) and well below min_depth, so close surfaces still occlude; not much lower, or
-    EGL's depth buffer cannot separate the room floors from the ground 1 mm below them
-    (with 0.02 m, 1-6% of a view's pixels changed label between the renderers)."""
+    EGL's depth buffer loses the precision to separate surfaces millimetres apart (with
+    0.02 m, when the ground was still drawn 1 mm under the room floors, 1-6% of a view's
+    pixels changed label between the renderers)."""
     far: float = 50.0
     """Far clipping plane, metres (beyond max_depth so RGB shows the whole room)."""
     light_direction: tuple[float, float, float] = (0.4, 0.3, 1.0)
