@@ -139,13 +139,15 @@ def join_neighbours(points: np.ndarray, u: np.ndarray, v: np.ndarray, stride: in
     if len(points) == 0:
         return np.zeros((0, 3))
     row, col = v // stride, u // stride
-    grid = np.full((int(row.max()) + 2, int(col.max()) + 2, 3), np.nan)
-    grid[row, col] = points
+    grid = np.full((int(row.max()) + 2, int(col.max()) + 2), -1, dtype=np.int64)  # point index per pixel
+    grid[row, col] = np.arange(len(points))
     out = []
     for a, b in ((grid[:-1, :], grid[1:, :]), (grid[:, :-1], grid[:, 1:])):
-        gap = np.linalg.norm(b - a, axis=-1)
-        pair = np.isfinite(gap) & (gap <= max_gap)
-        pa, pb = a[pair], b[pair]
+        both = (a >= 0) & (b >= 0)
+        pa, pb = points[a[both]], points[b[both]]
+        d = pb - pa
+        near = np.sqrt((d * d).sum(axis=-1)) <= max_gap
+        pa, pb = pa[near], pb[near]
         n = np.ceil(np.hypot(*(pb[:, :2] - pa[:, :2]).T) / step).astype(np.int64)  # n - 1 inner points
         m = n > 1
         pa, pb, n = pa[m], pb[m], n[m]
