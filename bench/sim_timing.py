@@ -82,7 +82,8 @@ def bench_house(name: str, house, repeats: int, egl: bool) -> dict:
             env.reset(house)
         ctl = _median_time(drive, max(3, repeats // 2))
         res["env_substeps_per_s"] = n_ctl * env.substeps / ctl
-        res["realtime_factor_240hz"] = res["env_substeps_per_s"] / env.config.physics_hz
+        res["physics_hz"] = env.config.physics_hz
+        res["realtime_factor"] = res["env_substeps_per_s"] / env.config.physics_hz
 
     res["render_s"] = {}
     for renderer in ("tiny", "egl") if egl else ("tiny",):
@@ -116,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         results.append(r)
         print(f"{name}: {r['rooms']} rooms, {r['walls']} wall faces, {r['objects']} objects")
         print(f"  build {r['build_s'] * 1e3:.1f} ms | physics {r['physics_steps_per_s']:.0f} steps/s raw, "
-              f"{r['env_substeps_per_s']:.0f} through SimEnv.step ({r['realtime_factor_240hz']:.0f}x real time)")
+              f"{r['env_substeps_per_s']:.0f} through SimEnv.step ({r['realtime_factor']:.0f}x real time at {r['physics_hz']:.0f} Hz)")
         for renderer, sizes in r["render_s"].items():
             txt = ", ".join(f"{s} {'n/a' if v is None else f'{v * 1e3:.1f} ms'}" for s, v in sizes.items())
             print(f"  render {renderer}: {txt} per view")
