@@ -117,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
         results.append(r)
         print(f"{name}: {r['rooms']} rooms, {r['walls']} wall faces, {r['objects']} objects")
         print(f"  build {r['build_s'] * 1e3:.1f} ms | physics {r['physics_steps_per_s']:.0f} steps/s raw, "
-              f"{r['env_substeps_per_s']:.0f} through SimEnv.step ({r['realtime_factor']:.0f}x real time at {r['physics_hz']:.0f} Hz)")
+              f"{r['env_substeps_per_s']:.0f} through SimEnv.step "
+              f"({r['realtime_factor']:.0f}x real time at {r['physics_hz']:.0f} Hz)")
         for renderer, sizes in r["render_s"].items():
             txt = ", ".join(f"{s} {'n/a' if v is None else f'{v * 1e3:.1f} ms'}" for s, v in sizes.items())
             print(f"  render {renderer}: {txt} per view")
