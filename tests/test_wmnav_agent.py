@@ -340,6 +340,40 @@ def test_success_region_needs_line_of_sight():
     assert not in_success_region(mem, Pose2D(0.0, 0.0, 0.0), occ)
 
 
+def test_line_of_sight_looks_over_low_furniture_but_not_through_a_wall():
+    """A goal point 0.75 m ahead behind a 0.3 m deep obstacle (a TV on its stand, seen from
+    the robot's way in): a 0.5 m stand leaves the goal in sight (the camera at 0.88 m sees
+    over it), a wall of the same footprint does not; cells mapped from real views."""
+    from test_occupancy import SMALL, Scene, omap, view_of
+
+    for top, visible in ((0.5, True), (2.5, False)):
+        scene = Scene(None, [(0.3, -0.6, 0.6, 0.6, top)])
+        occ = omap()
+        for x in (-1.5, -1.0):
+            occ.integrate(view_of(scene, SMALL, Pose2D(x, 0.0, 0.0)), Pose2D(x, 0.0, 0.0))
+        i, j = occ.to_cell(0.32, 0.0)
+        assert occ.state[i, j] == 1 and occ.top_heights[i, j] == pytest.approx(min(top, 0.98), abs=0.06)
+        mem = GoalMemory(GoalMemoryConfig())
+        mem.add((0.75, 0.0), step=0, seen_from=(0.0, 0.0))
+        assert in_success_region(mem, Pose2D(0.0, 0.0, 0.0), occ) is visible
+
+
+def test_an_approach_that_gets_no_closer_fails_also_within_the_stop_distance():
+    """Standing 0.6 m from a target it may not stop at (its line of sight blocked), the
+    robot is sent moves too short to drive: each such approach counts as failed, so the
+    target is given up instead of approached until the episode runs out."""
+    mem = GoalMemory(GoalMemoryConfig(max_failed_approaches=2))
+    c = mem.add((0.6, 0.0), 0, seen_from=(0.0, 0.0))
+    mem.approach_ended(c.id, 0.6, Pose2D(0.01, 0.0, 0.0))
+    assert c.failed_approaches == 1
+    mem.approach_ended(c.id, 0.59, Pose2D(0.02, 0.0, 0.0))
+    assert mem.clusters == [] and mem.is_given_up((0.6, 0.0))
+    mem = GoalMemory()
+    c = mem.add((2.0, 0.0), 0, seen_from=(0.0, 0.0))
+    mem.approach_ended(c.id, 2.0, Pose2D(1.3, 0.0, 0.0))  # 0.7 m away, 1.3 m closer: a good approach
+    assert c.failed_approaches == 0
+
+
 def test_line_of_sight_ignores_the_object_itself():
     def blocked(xs, ys):
         return xs > 0.9

@@ -163,6 +163,7 @@ class OccupancyMap(Gridded):
         self._frame: GridFrame | None = None
         self._logodds, self._state = np.zeros((0, 0), np.float32), np.zeros((0, 0), np.int8)
         self._zmin = np.zeros((0, 0), np.float32)  # lowest obstacle point per cell, inf = none
+        self._ztop = np.zeros((0, 0), np.float32)  # highest obstacle point per cell, -inf = none
         self._observed, self._explored, self._inflated = (np.zeros((0, 0), bool) for _ in range(3))
         # Inflated iff a cell centre is within radius + half a cell of an occupied centre,
         # i.e. the same test as NavGrid's "navigable" (distance to the cell edge > radius).
@@ -184,6 +185,14 @@ class OccupancyMap(Gridded):
     def state(self) -> np.ndarray:
         """int8 (H, W): -1 unknown, 0 free, 1 occupied (live array, do not modify)."""
         return self._state
+
+    @property
+    def top_heights(self) -> np.ndarray:
+        """float32 (H, W): the highest obstacle point seen in each occupied cell, metres (at
+        most obstacle_max_height; -inf where none, inf where the height is unknown: a contact,
+        a given layout) (live array). Low furniture (a TV stand, a bed) does not hide what
+        stands behind it from the camera; a wall does."""
+        return self._ztop
 
     @property
     def inflated(self) -> np.ndarray:
@@ -310,6 +319,7 @@ class OccupancyMap(Gridded):
         ii, jj = cells[:, 0], cells[:, 1]
         self._logodds[ii, jj] = cfg.logodds_max
         self._zmin[ii, jj] = 0.0
+        self._ztop[ii, jj] = np.inf
         self._observed[ii, jj] = True
         self._refresh()
         return len(cells)
@@ -371,6 +381,7 @@ class OccupancyMap(Gridded):
         self._logodds, self._state = grown(self._logodds, 0.0), grown(self._state, UNKNOWN)
         self._observed, self._explored = grown(self._observed, False), grown(self._explored, False)
         self._inflated, self._zmin = grown(self._inflated, False), grown(self._zmin, np.inf)
+        self._ztop = grown(self._ztop, -np.inf)
 
     # -- integration ----------------------------------------------------------------------
     def integrate(self, view: CameraView, pose: Pose2D) -> None:
@@ -407,6 +418,7 @@ class OccupancyMap(Gridded):
         lo[free] += cfg.miss_logodds
         np.clip(lo, cfg.logodds_min, cfg.logodds_max, out=lo)
         self._zmin[lo <= 0] = np.inf
+        self._ztop[lo <= 0] = -np.inf
         self._observed |= occ | free
         if cfg.clear_footprint:
             i0, j0 = self.to_cell(pose.x, pose.y)
@@ -442,6 +454,7 @@ class OccupancyMap(Gridded):
         m._logodds = np.where(state == OCCUPIED, cfg.logodds_max, np.where(state == 0, cfg.logodds_min, 0.0)
                               ).astype(np.float32)
         m._zmin = np.where(state == OCCUPIED, 0.0, np.inf).astype(np.float32)
+        m._ztop = np.where(state == OCCUPIED, np.inf, -np.inf).astype(np.float32)
         m._refresh()
         return m
 
@@ -460,6 +473,7 @@ class OccupancyMap(Gridded):
         """bool (H, W) cells with obstacle evidence in this view; updates the lowest points."""
         flat, inb = self._flat(pts_world[:, 0], pts_world[:, 1], with_mask=True)
         np.minimum.at(self._zmin.reshape(-1), flat, pts_world[inb, 2])
+        np.maximum.at(self._ztop.reshape(-1), flat, pts_world[inb, 2])
         counts = np.bincount(flat, minlength=self._state.size)
         return (counts >= self.config.min_obstacle_points).reshape(self.shape)
 

@@ -45,8 +45,10 @@ class GoalMemoryConfig:
     margin: float = 0.2
     """Stop this much inside the success distance (pose and localisation errors), metres."""
     max_failed_approaches: int = 2
-    """Drop a cluster after this many approaches that ended outside the stop distance without
-    getting `min_progress` closer."""
+    """Drop a cluster after this many approaches that did not get `min_progress` closer to it
+    (also from within the stop distance: a target the robot stands by but may not stop at,
+    its line of sight blocked, is not approached again and again by moves too short to
+    drive)."""
     min_progress: float = 0.25
     """An approach that got at least this much closer to the target is not a failure, metres."""
     verify_distance: float = 2.0
@@ -70,6 +72,10 @@ class GoalMemoryConfig:
     los_clearance: float = 0.3
     """Line of sight: the last this-many metres before the goal point may be occupied (the
     object itself), metres."""
+    sight_height: float = 0.8
+    """Line of sight: only occupied cells whose highest seen point reaches this height block
+    it (walls, tall furniture), metres: the camera at 0.88 m sees over a TV stand or a bed to
+    the object on or behind it. Beyond the paper (which has no line-of-sight rule)."""
 
     @property
     def stop_distance(self) -> float:
@@ -198,12 +204,13 @@ class GoalMemory:
 
     def approach_ended(self, cluster_id: int | None, start_distance: float, pose: Pose2D) -> None:
         """Judge the approach to `cluster_id` that started `start_distance` from it and ended
-        at `pose`: failed when still outside the stop distance and not min_progress closer."""
+        at `pose`: failed when not min_progress closer (a look from inside the success region
+        stops before the failures add up)."""
         c = next((c for c in self.clusters if c.id == cluster_id), None)
         if c is None:
             return
         d = math.hypot(c.point[0] - pose.x, c.point[1] - pose.y)
-        if d > self.config.stop_distance and d > start_distance - self.config.min_progress:
+        if d > start_distance - self.config.min_progress:
             self.approach_failed(c)
 
     def approach_failed(self, cluster: GoalCluster) -> bool:
@@ -257,8 +264,9 @@ def line_of_sight(blocked, x0: float, y0: float, x1: float, y1: float, clearance
     return not bool(np.any(blocked(x0 + t * (x1 - x0), y0 + t * (y1 - y0))))
 
 
-def blocked_on(occupancy):
-    """`blocked(xs, ys)` for `line_of_sight` on an occupancy map: occupied cells (unknown and
+def blocked_on(occupancy, min_height: float = -np.inf):
+    """`blocked(xs, ys)` for `line_of_sight` on an occupancy map: occupied cells whose highest
+    seen obstacle point (OccupancyMap.top_heights) is at least `min_height` (unknown and
     off-map cells are not blocked: the object's far side is never seen)."""
     from wmnav_plan.perception.occupancy import OCCUPIED
 
@@ -269,7 +277,8 @@ def blocked_on(occupancy):
         h, w = occupancy.shape
         inb = (i >= 0) & (i < h) & (j >= 0) & (j < w)
         out = np.zeros(len(xs), bool)
-        out[inb] = occupancy.state[i[inb], j[inb]] == OCCUPIED
+        ii, jj = i[inb], j[inb]
+        out[inb] = (occupancy.state[ii, jj] == OCCUPIED) & (occupancy.top_heights[ii, jj] >= min_height)
         return out
 
     return blocked
@@ -277,7 +286,7 @@ def blocked_on(occupancy):
 
 def in_success_region(memory: GoalMemory, pose: Pose2D, occupancy) -> bool:
     """The stop rule: the target has been seen from close by, and it is within
-    stop_distance of the pose and in line of sight."""
+    stop_distance of the pose and in line of sight (over low furniture: sight_height)."""
     t = memory.target
     if t is None:
         return False
@@ -287,5 +296,5 @@ def in_success_region(memory: GoalMemory, pose: Pose2D, occupancy) -> bool:
     gx, gy = t.point
     if math.hypot(gx - pose.x, gy - pose.y) > cfg.stop_distance:
         return False
-    return line_of_sight(blocked_on(occupancy), pose.x, pose.y, gx, gy, cfg.los_clearance,
+    return line_of_sight(blocked_on(occupancy, cfg.sight_height), pose.x, pose.y, gx, gy, cfg.los_clearance,
                          0.5 * occupancy.resolution)
