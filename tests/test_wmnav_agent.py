@@ -322,9 +322,16 @@ def test_a_high_object_is_looked_at_from_beyond_where_it_leaves_the_image():
     assert 1.5 < blind < 2.0 and spec.out_of_view_below(0.5) == 0.0
     mem = GoalMemory(GoalMemoryConfig())
     c = mem.add((4.0, 0.0), 0, seen_from=(0.0, 0.0), blind_range=blind)
-    assert mem.look_distance(c) == pytest.approx(blind + mem.config.blind_margin)
+    assert mem.look_distance(c) == pytest.approx(blind + mem.config.blind_margin + mem.config.arrive_slack)
     r, theta, d = approach_move(mem, Pose2D(0.0, 0.0, 0.0))
     assert d == pytest.approx(4.0) and r == pytest.approx(4.0 - blind - mem.config.blind_margin)
+    # that approach ends 0.1 m short of its end point (the executor's tolerance): the look from
+    # there is close, and the final approach follows (at exactly the look distance it was
+    # "far", and the next approach a move of a few centimetres, again and again)
+    end = Pose2D(4.0 - blind - mem.config.blind_margin - 0.1, 0.0, 0.0)
+    mem.add((4.0, 0.0), 1, seen_from=(end.x, end.y), blind_range=blind)
+    r, theta, d = approach_move(mem, end)
+    assert r == pytest.approx(d - mem.config.approach_gap) and r > 1.0
     assert mem.near_blind(Pose2D(4.0 - 0.9 * blind, 0.0, 0.0))
     assert not mem.near_blind(Pose2D(4.0 - 1.1 * blind, 0.0, 0.0))
 

@@ -67,6 +67,10 @@ class GoalMemoryConfig:
     """A target whose lower edge is above the camera (a TV on a wall) leaves the top of the
     image within some range of it (its `blind_range`): it is looked at again from this much
     beyond that range, and a look from within it does not drop it, metres."""
+    arrive_slack: float = 0.25
+    """A high object is approached to blind_range + blind_margin and looked at from there;
+    the look counts as close within this much beyond that distance (the executor's tolerance
+    and the pose error: an approach to a distance ends near it, not inside it), metres."""
     min_range: float = 0.5
     """Sighting ranges below this count as this in the 1 / range^2 weights, metres."""
     los_clearance: float = 0.3
@@ -156,8 +160,10 @@ class GoalMemory:
 
     def look_distance(self, cluster: GoalCluster) -> float:
         """Within this distance the target is looked at again, and a sighting from within it
-        is "close" (needed to stop): verify_distance, or more for a high object."""
-        return max(self.config.verify_distance, cluster.blind_range + self.config.blind_margin)
+        is "close" (needed to stop): verify_distance, or more for a high object (beyond the
+        distance it is approached to by arrive_slack)."""
+        cfg = self.config
+        return max(cfg.verify_distance, cluster.blind_range + cfg.blind_margin + cfg.arrive_slack)
 
     def blind(self, cluster: GoalCluster) -> float:
         """Closer than this to the cluster, a look that misses it does not drop it."""
