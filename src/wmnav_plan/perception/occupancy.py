@@ -470,7 +470,8 @@ class OccupancyMap(Gridded):
         return (flat, inb) if with_mask else flat
 
     def _obstacle_cells(self, pts_world: np.ndarray) -> np.ndarray:
-        """bool (H, W) cells with obstacle evidence in this view; updates the lowest points."""
+        """bool (H, W) cells with obstacle evidence in this view; updates the lowest and highest
+        points."""
         flat, inb = self._flat(pts_world[:, 0], pts_world[:, 1], with_mask=True)
         np.minimum.at(self._zmin.reshape(-1), flat, pts_world[inb, 2])
         np.maximum.at(self._ztop.reshape(-1), flat, pts_world[inb, 2])
