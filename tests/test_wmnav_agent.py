@@ -381,6 +381,30 @@ def test_an_approach_that_gets_no_closer_fails_also_within_the_stop_distance():
     assert c.failed_approaches == 0
 
 
+def test_a_final_approach_into_furniture_ends_where_the_robot_can_stand():
+    """The target at (2.0, 0) seen from close by, a block of furniture from x = 1.0 to 1.7 m
+    across the straight approach (whose end point, 0.55 m short of the target, lies inside
+    it): the move ends instead at a reachable cell nearest by path within the stop distance,
+    with the target in sight; with the way clear the straight approach is kept."""
+    from wmnav_plan.policy.goal_memory import REACH_MARGIN, approach_move
+
+    state = np.zeros((80, 100), np.int8)  # 5 cm cells, origin (-1, -2): x -1..4, y -2..2
+    state[30:50, 40:54] = 1  # x 1.0-1.7, y -0.5-0.5
+    occ = OccupancyMap.from_layout(state, (-1.0, -2.0))
+    mem = GoalMemory(GoalMemoryConfig())
+    mem.add((2.0, 0.0), 0, seen_from=(0.2, 0.0))
+    pose = Pose2D(0.0, 0.0, 0.3)
+    r0, th0, d = approach_move(mem, pose)
+    r, th, d1 = approach_move(mem, pose, occ)
+    assert d1 == d and (r, th) != (r0, th0)
+    ex, ey = pose.x + r * math.cos(pose.yaw + th), pose.y + r * math.sin(pose.yaw + th)
+    i, j = occ.to_cell(ex, ey)
+    assert not occ.inflated[i, j] and ex > 1.7  # beside or behind the block, not in it
+    assert math.hypot(ex - 2.0, ey) <= mem.config.stop_distance - REACH_MARGIN + 1e-9
+    clear = OccupancyMap.from_layout(np.zeros((80, 100), np.int8), (-1.0, -2.0))
+    assert approach_move(mem, pose, clear) == pytest.approx((r0, th0, d))
+
+
 def test_line_of_sight_ignores_the_object_itself():
     def blocked(xs, ys):
         return xs > 0.9

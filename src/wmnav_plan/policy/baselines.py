@@ -111,7 +111,7 @@ class _Base:
         if in_success_region(self.goals, pose, self.stack.occupancy):
             rec.stop, rec.stop_reason = True, StopReason.IN_SUCCESS_REGION
             return None
-        r, theta, d = approach_move(self.goals, pose)
+        r, theta, d = approach_move(self.goals, pose, self.stack.occupancy)
         self.approaching = (target.id, d)
         return PolarAction(r, theta)
 

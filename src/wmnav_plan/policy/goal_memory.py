@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wmnav_plan.interfaces import Pose2D, wrap_angle
+from wmnav_plan.planning.grid_search import cell_distances
 
 
 @dataclass(frozen=True)
@@ -235,10 +236,13 @@ def _in_view(point: tuple[float, float], pose: Pose2D, bearing: float, half_fov:
     return d <= max_range and abs(a) <= half_fov
 
 
-def approach_move(memory: GoalMemory, pose: Pose2D) -> tuple[float, float, float] | None:
+def approach_move(memory: GoalMemory, pose: Pose2D, occupancy=None) -> tuple[float, float, float] | None:
     """(r, theta, start distance) of the move towards the target: to `approach_gap` short of
     it once it has been seen from close by, else to `standoff` short of it; None without a
-    target."""
+    target. With the `occupancy` map, a final approach whose end point cannot be reached
+    (inside or walled off behind the furniture around the object) ends instead at the
+    reachable place nearest by path from which the target is within the stop distance and in
+    sight (`reachable_end`), if there is one."""
     t = memory.target
     if t is None:
         return None
@@ -247,7 +251,54 @@ def approach_move(memory: GoalMemory, pose: Pose2D) -> tuple[float, float, float
     theta = wrap_angle(math.atan2(gy - pose.y, gx - pose.x) - pose.yaw)
     if t.best_range > memory.look_distance(t):
         return max(0.0, d - max(memory.config.standoff, t.blind_range + memory.config.blind_margin)), theta, d
-    return max(0.0, d - memory.config.approach_gap), theta, d
+    r = max(0.0, d - memory.config.approach_gap)
+    if occupancy is not None and r > 0.0:
+        end = reachable_end(memory, pose, occupancy, (pose.x + r * math.cos(pose.yaw + theta),
+                                                       pose.y + r * math.sin(pose.yaw + theta)))
+        if end is not None:
+            r, theta = math.hypot(end[0] - pose.x, end[1] - pose.y), \
+                wrap_angle(math.atan2(end[1] - pose.y, end[0] - pose.x) - pose.yaw)
+    return r, theta, d
+
+
+REACH_MARGIN = 0.1
+"""A re-aimed final approach ends this much inside the stop distance (the executor stops
+within its goal tolerance of the end point), metres."""
+
+
+def reachable_end(memory: GoalMemory, pose: Pose2D, occupancy,
+                  end: tuple[float, float]) -> tuple[float, float] | None:
+    """Where the final approach to the target should end when `end` (world x, y) cannot be
+    reached from the pose over the map's non-inflated cells (unknown counts as free, as in
+    the executor's planning grid): the reachable cell centre nearest by path that lies within
+    stop_distance - REACH_MARGIN of the target with it in sight (over low furniture). None
+    when `end` is reachable, or nothing qualifies (the approach then goes as it was)."""
+    t = memory.target
+    if t is None or occupancy.state.size == 0:
+        return None
+    cfg = memory.config
+    i0, j0 = occupancy.to_cell(pose.x, pose.y)
+    if not occupancy.in_bounds(i0, j0):
+        return None
+    free = ~occupancy.inflated
+    free[i0, j0] = True
+    gx, gy = t.point
+    reach = math.hypot(gx - pose.x, gy - pose.y) + 4.0
+    dist, _ = cell_distances(free, occupancy.resolution, (i0, j0), limit=reach)
+    ie, je = occupancy.to_cell(*end)
+    if occupancy.in_bounds(ie, je) and np.isfinite(dist[ie, je]):
+        return None
+    ii, jj = np.nonzero(np.isfinite(dist))
+    x0, y0 = occupancy.origin
+    xs = x0 + (jj + 0.5) * occupancy.resolution
+    ys = y0 + (ii + 0.5) * occupancy.resolution
+    near = np.hypot(xs - gx, ys - gy) <= cfg.stop_distance - REACH_MARGIN
+    blocked = blocked_on(occupancy, cfg.sight_height)
+    for k in np.flatnonzero(near)[np.argsort(dist[ii[near], jj[near]], kind="stable")]:
+        if line_of_sight(blocked, float(xs[k]), float(ys[k]), gx, gy, cfg.los_clearance,
+                         0.5 * occupancy.resolution):
+            return float(xs[k]), float(ys[k])
+    return None
 
 
 def facing_view(yaw_offsets, pose: Pose2D, point: tuple[float, float]) -> int:

@@ -428,7 +428,7 @@ class WMNavAgent:
         """A move towards the target goal cluster (policy.goal_memory.approach_move); None
         when there is none. The stop comes only from `_verify`."""
         pose = self.stack.pose
-        move = approach_move(self.goals, pose)
+        move = approach_move(self.goals, pose, self.stack.occupancy)
         if move is None:
             return None
         r, theta, d = move
