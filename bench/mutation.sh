@@ -11,6 +11,8 @@
 #                                                                  #  under load; test_mpc_codegen left
 #                                                                  #  out: it compiles C per mutant)
 #   bench/mutation.sh policy_wmnav                                # policy/wmnav.py alone
+#   bench/mutation.sh --jobs 1 --only '*MPCControllerǁstep__*' mpc  # only the mutants of matching names
+#                                                                  #  (mutmut's names, fnmatch globs; repeatable)
 #   bench/mutation.sh --list                                      # the known modules
 #
 # Each MODULE runs in its own copy of the worktree under ${TMPDIR:-/tmp}/wmnav-mutation/MODULE
@@ -25,6 +27,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 PY=python3
 JOBS=2
+ONLY=()
 
 # module -> "only_mutate glob|test files"
 declare -A MOD=(
@@ -39,6 +42,10 @@ declare -A MOD=(
   [world_model]="src/wmnav_plan/world_model/*|tests/test_cvm.py tests/test_grid.py tests/test_wmnav_agent.py"
   [policy]="src/wmnav_plan/policy/*|tests/test_proposer.py tests/test_wmnav_agent.py tests/test_trajectory_map.py tests/test_oscillation.py tests/test_outcomes.py tests/test_offline_vlm.py"
   [policy_wmnav]="src/wmnav_plan/policy/wmnav.py|tests/test_wmnav_agent.py tests/test_proposer.py tests/test_oscillation.py tests/test_outcomes.py"
+  [policy_frontier]="src/wmnav_plan/policy/frontier.py|tests/test_frontier.py tests/test_wmnav_agent.py"
+  [policy_goal_memory]="src/wmnav_plan/policy/goal_memory.py|tests/test_goal_memory.py tests/test_wmnav_agent.py"
+  [policy_proposer]="src/wmnav_plan/policy/proposer.py|tests/test_proposer.py tests/test_wmnav_agent.py"
+  [policy_detect]="src/wmnav_plan/policy/detect.py|tests/test_detect.py tests/test_wmnav_agent.py"
   [mpc]="src/wmnav_plan/control/mpc.py|tests/test_mpc.py"
   [executor]="src/wmnav_plan/control/executor.py|tests/test_executor.py"
 )
@@ -47,8 +54,9 @@ while [[ $# -gt 0 ]]; do
   case "$1" in
     --python) PY="$2"; shift 2 ;;
     --jobs) JOBS="$2"; shift 2 ;;
+    --only) ONLY+=("$2"); shift 2 ;;
     --list) for k in "${!MOD[@]}"; do echo "$k: ${MOD[$k]}"; done | sort; exit 0 ;;
-    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
     -*) echo "mutation.sh: unknown option $1" >&2; exit 2 ;;
     *) break ;;
   esac
@@ -92,7 +100,7 @@ for m in "$@"; do
   } > "$work/setup.cfg"
   start=$(date +%s)
   (cd "$work" && nice -n 15 "$PY" -c 'import sys; from mutmut.__main__ import cli; sys.argv[0] = "mutmut"; cli()' \
-      run --max-children "$JOBS" > mutmut-run.log 2>&1) || { echo "$m: mutmut failed, see $work/mutmut-run.log" >&2; tail -20 "$work/mutmut-run.log" >&2; continue; }
+      run --max-children "$JOBS" ${ONLY[@]+"${ONLY[@]}"} > mutmut-run.log 2>&1) || { echo "$m: mutmut failed, see $work/mutmut-run.log" >&2; tail -20 "$work/mutmut-run.log" >&2; continue; }
   (cd "$work" && "$PY" -c 'import sys; from mutmut.__main__ import cli; sys.argv[0] = "mutmut"; cli()' export-cicd-stats > /dev/null)
   (cd "$work" && "$PY" -c 'import sys; from mutmut.__main__ import cli; sys.argv[0] = "mutmut"; cli()' results > survivors.txt 2>&1 || true)
   "$PY" - "$m" "$work/mutants/mutmut-cicd-stats.json" "$(( $(date +%s) - start ))" <<'EOF'
