@@ -1,0 +1,191 @@
+"""Goal clusters, the approach and the stop rule (policy.goal_memory) on their own, away from
+the origin and with the robot turned (every distance and bearing depends on the pose)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from wmnav_plan.interfaces import Pose2D
+from wmnav_plan.perception.occupancy import OccupancyMap
+from wmnav_plan.policy.goal_memory import (GoalMemory, GoalMemoryConfig, approach_move, blocked_on, facing_view,
+                                           in_success_region, line_of_sight)
+
+P = Pose2D(3.0, -2.0, 0.7)
+
+
+def polar(pose: Pose2D, r: float, bearing: float) -> tuple[float, float]:
+    """The world point `r` metres from `pose` at robot-frame `bearing` (radians)."""
+    a = pose.yaw + bearing
+    return pose.x + r * math.cos(a), pose.y + r * math.sin(a)
+
+
+# -- clusters --------------------------------------------------------------------------------
+def test_sightings_are_weighted_by_inverse_squared_range_from_where_they_were_seen():
+    mem = GoalMemory()
+    c = mem.add((3.0, 2.0), 0, seen_from=(3.0, 1.0))      # from 1 m: weight 1
+    assert c.best_range == pytest.approx(1.0) and c.blind_range == 0.0
+    mem.add((3.4, 2.0), 1, seen_from=(3.4, 4.0))          # from 2 m: weight 1/4
+    assert c.point == pytest.approx(((3.0 + 0.25 * 3.4) / 1.25, 2.0))
+    assert c.best_range == pytest.approx(1.0) and c.last_step == 1 and len(c.points) == 2
+    near = GoalMemory().add((5.0, 5.0), 0, seen_from=(5.0, 4.9))  # 0.1 m: counts as min_range
+    assert near.best_range == pytest.approx(GoalMemoryConfig().min_range)
+    unknown = GoalMemory().add((5.0, 5.0), 0)  # no place given: range 1 m
+    assert unknown.best_range == pytest.approx(1.0)
+
+
+def test_a_sighting_joins_the_nearest_cluster_within_merge_radius():
+    mem = GoalMemory()
+    a = mem.add((3.0, 2.0), 0)
+    assert mem.add((3.0, 2.9), 1) is a                 # 0.9 m
+    mem2 = GoalMemory()
+    a = mem2.add((3.0, 2.0), 0)
+    b = mem2.add((3.9, 2.5), 1)                        # 1.03 m (0.9 and 0.5 apart in x and y)
+    assert b is not a and [c.id for c in mem2.clusters] == [0, 1]
+    c = mem2.add((-3.0, -2.0), 2)                      # the mirror image of a is far from it
+    assert c.id == 2 and len(mem2.clusters) == 3
+    edge = GoalMemory()
+    e = edge.add((0.5, 0.0), 0)
+    assert edge.add((1.5, 0.0), 1) is e                # exactly merge_radius away: joins
+    two = GoalMemory()
+    first = two.add((0.0, 0.0), 0)
+    two.add((2.0, 0.0), 1)
+    assert two.add((1.0, 0.0), 2) is first             # equally near two: the earlier one
+    tight = GoalMemory(GoalMemoryConfig(merge_radius=0.3))
+    tight.add((0.0, 0.0), 0)
+    tight.add((0.5, 0.0), 1)
+    assert len(tight.clusters) == 2
+
+
+def test_the_summary_lists_every_cluster():
+    mem = GoalMemory()
+    mem.add((3.0, 2.0), 0)
+    mem.add((3.2, 2.0), 1)
+    mem.add((-1.0, 4.0), 2)
+    assert mem.summary() == [{"id": 0, "point": [pytest.approx(3.1), pytest.approx(2.0)], "sightings": 2},
+                             {"id": 1, "point": [-1.0, 4.0], "sightings": 1}]
+
+
+def test_given_up_places_are_judged_by_distance_in_both_axes():
+    mem = GoalMemory()
+    mem.given_up = [(3.0, 2.0)]
+    assert mem.is_given_up((3.0, 2.9)) and mem.is_given_up((4.0, 2.0))  # the latter exactly 1 m
+    assert not mem.is_given_up((3.9, 2.5)) and not mem.is_given_up((2.4, 2.9))
+    assert not mem.is_given_up((-3.0, 2.0)) and not mem.is_given_up((3.0, -2.0))
+
+
+def test_approach_ended_counts_a_failure_only_outside_the_stop_distance_without_progress():
+    for end, start, failed in (((3.0, 1.3), 3.0, 0),    # ended 0.7 m away: inside stop_distance
+                               ((3.0, 0.5), 2.0, 0),    # 1.5 m away, 0.5 m closer than at the start
+                               ((3.0, 0.5), 1.6, 1),    # 1.5 m away, only 0.1 m closer
+                               ((-3.0, 0.5), 6.3, 1)):  # 6.2 m away, 0.1 closer (the mirror image: 1.5)
+        mem = GoalMemory()
+        c = mem.add((3.0, 2.0), 0)
+        mem.approach_ended(c.id, start, Pose2D(*end, 0.0))
+        assert c.failed_approaches == failed
+    mem = GoalMemory()
+    c = mem.add((3.0, 2.0), 0)
+    mem.approach_ended(c.id + 5, 10.0, Pose2D(-3.0, -2.0, 0.0))  # a cluster no longer there: nothing
+    assert c.failed_approaches == 0
+
+
+# -- views, approach, facing -----------------------------------------------------------------
+@pytest.mark.parametrize("r, bearing_deg, inside", [
+    (3.0, 0, True), (3.0, 35, True), (3.0, -35, True), (3.0, 45, False), (3.0, -45, False),
+    (4.9, 0, True), (5.1, 0, False), (3.0, 180, False)])
+def test_reject_in_view_drops_the_clusters_in_the_view(r, bearing_deg, inside):
+    """A view at robot-frame bearing 1.0 rad, half FoV 40 deg, range 5 m; the robot off the
+    origin and turned."""
+    mem = GoalMemory()
+    mem.add(polar(P, r, 1.0 + math.radians(bearing_deg)), 0)
+    assert mem.reject_in_view(P, 1.0, math.radians(40), 5.0) == int(inside)
+    assert (mem.clusters == []) is inside and mem.dropped == int(inside)
+    mem.given_up = [polar(P, r, 1.0 + math.radians(bearing_deg))]
+    assert mem.given_up_in_view(P, 1.0, math.radians(40), 5.0) is inside
+
+
+def test_approach_move_from_a_turned_pose_off_the_origin():
+    mem = GoalMemory()
+    goal = polar(P, 4.0, 0.9)
+    mem.add(goal, 0, seen_from=polar(P, 0.0, 0.0))  # seen from 4 m: approached to standoff
+    r, theta, d = approach_move(mem, P)
+    assert d == pytest.approx(4.0) and theta == pytest.approx(0.9)
+    assert r == pytest.approx(4.0 - mem.config.standoff)
+    mem.add(goal, 1, seen_from=polar(P, 2.5, 0.9))  # now seen from 1.5 m: approached to approach_gap
+    r, theta, d = approach_move(mem, P)
+    assert r == pytest.approx(d - mem.config.approach_gap) and d == pytest.approx(4.0, abs=0.01)
+    # already closer than the gap (or the standoff): no move forward
+    close = GoalMemory()
+    close.add(polar(P, 0.3, -2.0), 0, seen_from=(P.x, P.y))
+    r, theta, d = approach_move(close, P)
+    assert r == 0.0 and theta == pytest.approx(-2.0) and d == pytest.approx(0.3)
+    far = GoalMemory()
+    far.add(polar(P, 1.0, 2.5), 0, seen_from=polar(P, -2.5, 2.5))  # seen from 3.5 m away
+    assert approach_move(far, P)[0] == 0.0
+    assert approach_move(GoalMemory(), P) is None
+
+
+def test_facing_view_from_a_turned_pose_off_the_origin():
+    offsets = [math.radians(a) for a in (30, 90, 150, 210, 270, 330)]
+    for k, a in enumerate(offsets):
+        assert facing_view(offsets, P, polar(P, 2.0, a + 0.2)) == k
+
+
+# -- line of sight and the success region ----------------------------------------------------
+def test_line_of_sight_off_the_origin_and_short_segments():
+    def wall(xs, ys):  # a wall along y = 4 for x in [2, 3]
+        return (np.abs(ys - 4.0) < 0.05) & (xs >= 2.0) & (xs <= 3.0)
+    assert not line_of_sight(wall, 2.5, 3.0, 2.5, 6.0, clearance=0.3, step=0.01)
+    assert line_of_sight(wall, 2.5, 3.0, 2.6, 3.9, clearance=0.3, step=0.01)
+    assert not line_of_sight(wall, 2.0, 3.0, 3.0, 5.0, clearance=0.3, step=0.01)
+    assert line_of_sight(wall, -2.5, 3.0, -2.5, 6.0, clearance=0.3, step=0.01)  # mirror in x: clear
+    assert line_of_sight(wall, 2.5, -3.0, 2.5, -6.0, clearance=0.3, step=0.01)  # mirror in y: clear
+    assert line_of_sight(lambda xs, ys: np.ones(len(xs), bool), 0.0, 0.0, 0.2, 0.0, clearance=0.3, step=0.01)
+    assert line_of_sight(lambda xs, ys: np.ones(len(xs), bool), 0.0, 0.0, 0.3, 0.0, clearance=0.3, step=0.01)
+
+
+def test_blocked_on_reads_occupied_cells_and_nothing_off_the_map():
+    state = np.zeros((20, 30), np.int8)
+    state[0, :] = state[-1, :] = 1
+    state[:, 0] = state[:, -1] = 1
+    occ = OccupancyMap.from_layout(state, (1.3, -2.7))
+    blocked = blocked_on(occ)
+    res = occ.resolution
+    x0, y0 = occ.origin
+    xs = np.array([x0 + 0.5 * res, x0 + 29.5 * res, x0 + 10 * res, x0 + 10 * res, x0 + 10 * res])
+    ys = np.array([y0 + 10 * res, y0 + 10 * res, y0 + 0.5 * res, y0 + 19.5 * res, y0 + 10 * res])
+    assert blocked(xs, ys).tolist() == [True, True, True, True, False]
+    off_x = np.array([x0 - 0.5 * res, x0 + 30.5 * res, x0 + 10 * res, x0 + 10 * res])
+    off_y = np.array([y0 + 10 * res, y0 + 10 * res, y0 - 0.5 * res, y0 + 20.5 * res])
+    assert blocked(off_x, off_y).tolist() == [False] * 4
+    assert blocked_on(OccupancyMap())(np.zeros(3), np.zeros(3)).tolist() == [False] * 3
+
+
+def test_success_region_needs_a_close_sighting_within_stop_distance_off_the_origin():
+    occ = OccupancyMap.from_layout(np.zeros((200, 200), np.int8), (-2.0, -7.0))
+    assert not in_success_region(GoalMemory(), P, occ)
+    close = GoalMemory()
+    close.add(polar(P, 0.6, 0.3), 0, seen_from=polar(P, 0.0, 0.0))
+    assert in_success_region(close, P, occ)
+    gx, gy = close.target.point
+    assert not in_success_region(close, Pose2D(gx - 0.6, gy - 0.6, P.yaw), occ)  # 0.85 m, 0.6 each way
+    assert not in_success_region(close, Pose2D(-P.x, P.y, P.yaw), occ)
+    afar = GoalMemory()
+    afar.add(polar(P, 0.6, 0.3), 0, seen_from=polar(P, -3.0, 0.3))  # seen only from 3.6 m
+    assert not in_success_region(afar, P, occ)
+
+
+@pytest.mark.parametrize("shift", range(6))
+def test_a_one_cell_wall_always_blocks_the_line_of_sight(shift):
+    """A wall one cell (5 cm) thick between the robot and the goal, at any sub-cell offset of
+    the robot: the line of sight samples finely enough never to step over it."""
+    state = np.zeros((100, 100), np.int8)
+    state[:, 50] = 1
+    occ = OccupancyMap.from_layout(state, (0.0, 0.0))
+    y = 2.5 + 0.01 * shift
+    robot = Pose2D(2.5 - 0.3 + 0.01 * shift, y, 0.0)
+    mem = GoalMemory()
+    mem.add((robot.x + 0.78, y), 0, seen_from=(robot.x, y))
+    assert not in_success_region(mem, robot, occ)
