@@ -208,3 +208,120 @@ def test_turn_around_marker_without_a_candidate():
     assert nothing == () and np.all(none == 0)
     with pytest.raises(ValueError, match="uint8"):
         draw_markers(rgb.astype(float), [])
+
+
+# -- mutation survivors: validation, ray geometry, the explored test, the turn-around -------
+@pytest.mark.parametrize("field, bad, good", [("n_rays", 0, 1), ("min_length", -0.01, 0.0),
+                                              ("max_length", 0.0, 0.5), ("explored_cross", 0, 1)])
+def test_invalid_proposer_configs_are_rejected_one_field_at_a_time(field, bad, good):
+    with pytest.raises(ValueError, match="ProposerConfig"):
+        ActionProposer(ProposerConfig(**{field: bad}))
+    assert getattr(ActionProposer(ProposerConfig(**{field: good})).config, field) == good
+
+
+def test_rays_span_the_factor_times_the_fov_left_to_right():
+    view, nav = setup(yaw_offset=0.4)
+    theta = ActionProposer().ray_angles(nav)
+    half = 0.5 * 1.5 * math.radians(SPEC.hfov_deg)
+    assert theta[0] == pytest.approx(0.4 + half) and theta[-1] == pytest.approx(0.4 - half)
+    assert np.all(np.diff(theta) < 0)
+
+
+def test_the_turn_around_candidate_uses_the_marker_style():
+    from wmnav_plan.policy.markers import MarkerStyle
+
+    view, nav = setup(walls_x=4.0)
+    style = MarkerStyle(radius_fraction=0.1)
+    cands = ActionProposer(style=style).propose_exploration(nav, view, POSE, steps_since_turnaround=3)
+    tu, tv = turn_around_pixel(SPEC.height, SPEC.width, style)
+    assert cands[0] == Candidate(0, 0.0, math.pi, tu, tv, False, 0.0)
+    assert tv != turn_around_pixel(SPEC.height, SPEC.width)[1]
+    # by default no turn-around (steps_since_turnaround 0), whatever the cooldown above 0
+    once = ActionProposer(ProposerConfig(turn_around_cooldown=1))
+    assert all(c.number > 0 for c in once.propose_exploration(nav, view, POSE))
+
+
+def test_lengths_equal_to_min_length_are_dropped_and_short_rays_never_offered():
+    view, nav = setup(walls_x=4.0)
+    capped = ActionProposer(ProposerConfig(max_length=0.75, min_length=0.75))
+    assert ray_candidates(capped.propose_exploration(nav, view, POSE)) == []
+    view, nav = setup(walls_x=1.0)  # 0.66 x ~1 m: every ray too short
+    assert ray_candidates(ActionProposer().propose_exploration(nav, view, POSE)) == []
+
+
+def test_on_open_floor_selection_starts_from_the_leftmost_ray():
+    """Equal lengths (all capped): rays are taken left to right, each at least min_spacing
+    from the last; the first candidate is the leftmost ray whose end point is drawable."""
+    view, nav = setup(walls_x=8.0)
+    p = ActionProposer()
+    cands = ray_candidates(p.propose_exploration(nav, view, POSE))
+    theta = p.ray_angles(nav)
+    free = nav.free_distance(theta)
+    length = np.minimum(0.66 * free, 1.7)
+    u, v = nav.polar_pixel(length, theta)
+    ok = (length > 0.75) & nav.in_image(u, v, p._margin(nav))
+    first = theta[np.flatnonzero(ok)[0]]
+    assert cands[0].theta == pytest.approx(first)
+    gaps = -np.diff([c.theta for c in cands])
+    assert np.all(gaps >= p.min_spacing(nav) - 1e-9) and np.all(gaps < 2 * p.min_spacing(nav))
+
+
+def test_goal_candidates_reach_a_wall_closer_than_a_metre_and_are_never_explored():
+    view, nav = setup(walls_x=0.95)  # (about the nearest floor the camera sees)
+    cands = ActionProposer().propose_goal(nav, view, POSE)
+    assert cands and all(c.free == pytest.approx(0.95 / math.cos(c.theta), abs=0.03) for c in cands)
+    assert any(c.free < 1.0 for c in cands) and not any(c.explored for c in cands)
+
+
+def test_candidates_of_a_view_facing_backwards_wrap_to_plus_minus_pi():
+    view, nav = setup(yaw_offset=math.pi, walls_x=None, boxes=((-4.3, -6.0, -4.0, 6.0, 2.0),))
+    cands = ray_candidates(ActionProposer().propose_exploration(nav, view, POSE))
+    assert len(cands) >= 4 and all(-math.pi <= c.theta < math.pi for c in cands)
+    assert any(c.theta > 2.8 for c in cands) and any(c.theta < -2.8 for c in cands)
+    for c in cands:  # the end points lie on the wall side of the robot
+        x, _ = c.endpoint(POSE)
+        assert x < -0.7
+
+
+def probe_cell(occ: OccupancyMap, pose: Pose2D, length: float, theta: float) -> tuple[int, int]:
+    a = pose.yaw + theta
+    i, j = occ.cells(np.array([pose.x + 0.8 * length * math.cos(a)]), np.array([pose.y + 0.8 * length * math.sin(a)]))
+    return int(i[0]), int(j[0])
+
+
+@pytest.mark.parametrize("cells, explored", [
+    ([(-1, 0), (-2, 0), (0, -1), (0, -2)], True),    # the negative arms only
+    ([(1, 0), (2, 0), (0, 1)], True),                 # exactly explored_min on the positive arms
+    ([(1, 0), (2, 0)], False),                        # too few
+    ([(0, 0)], False),                                # the centre is no arm cell
+    ([(3, 0), (-3, 0), (0, 3), (0, -3)], False),      # beyond the arm of 2
+    ([(1, 0), (-1, 0), (0, 1), (0, -1)], True)])      # the inner cells
+def test_the_explored_test_counts_the_cross_around_the_probe_point(cells, explored):
+    occ = OccupancyMap.from_layout(np.zeros((120, 140), np.int8), (1.3, -2.7))
+    pose = Pose2D(3.9, 0.2, 0.9)
+    length, theta = np.array([1.5]), np.array([-0.4])
+    i, j = probe_cell(occ, pose, 1.5, -0.4)
+    for di, dj in cells:
+        occ.explored[i + di, j + dj] = True
+    got = ActionProposer()._explored(occ, pose, length, theta)
+    assert got.tolist() == [explored]
+
+
+def test_the_explored_test_does_not_wrap_around_the_maps_edges():
+    occ = OccupancyMap.from_layout(np.zeros((40, 50), np.int8), (0.0, 0.0))
+    occ.explored[-2:, :] = occ.explored[:, -2:] = True  # the far edges
+    pose = Pose2D(0.5 * 0.05, 0.5 * 0.05, 0.0)         # in cell (0, 0)
+    for theta in (0.0, math.pi / 2):
+        i, j = probe_cell(occ, pose, 0.01, theta)
+        assert (i, j) == (0, 0)
+        assert ActionProposer()._explored(occ, pose, np.array([0.01]), np.array([theta])).tolist() == [False]
+    far = Pose2D(49.5 * 0.05, 39.5 * 0.05, 0.0)        # in cell (39, 49): its cross is explored
+    occ2 = OccupancyMap.from_layout(np.zeros((40, 50), np.int8), (0.0, 0.0))
+    occ2.explored[:2, :] = occ2.explored[:, :2] = True  # the near edges
+    assert ActionProposer()._explored(occ2, far, np.array([0.01]), np.array([0.0])).tolist() == [False]
+
+
+def test_a_single_ray_is_tested_too():
+    occ = OccupancyMap.from_layout(np.zeros((120, 140), np.int8), (1.3, -2.7))
+    occ.explored[:] = True
+    assert ActionProposer()._explored(occ, Pose2D(3.9, 0.2, 0.9), np.array([1.5]), np.array([-0.4])).tolist() == [True]
