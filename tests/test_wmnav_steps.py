@@ -583,7 +583,7 @@ def test_a_goal_beyond_the_depth_limit_is_painted_along_its_bearing_from_the_rob
     """As test_wmnav_agent's far-goal test, away from the origin and turned: the CVM holds 10
     along the bearing from 1 m short of the limit to far_goal_span beyond it, in a band of
     discs of far_goal_radius (0.7 m) - continuous, and no wider."""
-    pose = Pose2D(2.0, -1.0, 0.5)
+    pose = Pose2D(6.0, -1.0, 0.5)
     vlm = ScriptedVLM(**goal_scripts(always({"action": 1, "reason": "far off", "box": [400, 0, 600, 150]})))
     agent = agent_for("f", vlm, ReportingStack(pose=pose))
     agent.cvm._values[:] = 0.0
@@ -600,3 +600,94 @@ def test_a_goal_beyond_the_depth_limit_is_painted_along_its_bearing_from_the_rob
     assert at(3.3, 0.55) == 0.0 and at(10.0) == 0.0  # (the view's own area, raised to 10, ends at 3 m)
     assert at(4.5, 0.6) == 10.0  # between two discs
     assert at(6.1, 0.85) == 0.0  # beside a disc
+
+
+# -- second round of survivors ---------------------------------------------------------------
+def test_the_first_plan_is_asked_for_a_first_subtask():
+    from wmnav_plan.vlm.prompts import render
+
+    vlm = ScriptedVLM(predict=predict([[1, 9, 1, 1, 1, 1]]), explore_action=explore_first,
+                      plan=always({"subtask": "go on", "goal_flag": False}))
+    agent = agent_for("f", vlm, ReportingStack())
+    agent.step()
+    agent.step()
+    first, second = requests(vlm, "plan")
+    assert first.prompt == render("plan_first", goal="bed", explanation="view 90")
+    assert second.prompt == render("plan", goal="bed", explanation="view 90", previous_subtask="go on")
+
+
+def test_a_fresh_episode_offers_the_turn_around_after_the_cooldown():
+    vlm = ScriptedVLM(predict=predict([[1, 9, 1, 1, 1, 1]]), explore_action=explore_first,
+                      plan=always({"subtask": "explore", "goal_flag": False}))
+    agent = agent_for("f", vlm, ReportingStack())
+    offered = []
+    for _ in range(4):
+        agent.step()
+        offered.append(any(m.number == 0 for m in requests(vlm, "explore_action")[-1].images[0].markers))
+    assert offered == [False, False, False, True]
+
+
+def test_a_one_metre_move_that_got_nowhere_is_a_dead_end():
+    vlm = ScriptedVLM(predict=predict([[5, 9, 5, 5, 5, 5]]), explore_action=explore_first,
+                      plan=always({"subtask": "explore", "goal_flag": False}))
+    stack = PartStack(0.0, pose=Pose2D(2.0, 1.0, 0.0))
+    agent = built("f", vlm, stack, proposer=ProposerConfig(max_length=1.0))
+    agent.step()
+    assert stack.actions[-1].r == pytest.approx(1.0) and agent.dead_ends == [stack.reports[-1].goal]
+
+
+def test_a_target_far_to_the_side_is_not_looked_at_again():
+    """The target 3 m away along x (0.2 m along y): beyond look_distance, no second look."""
+    vlm = ScriptedVLM(predict=predict([[1, 1, 1, 1, 1, 1]]), explore_action=explore_first,
+                      plan=always({"subtask": "explore", "goal_flag": False}), goal_action=central_marker)
+    agent = agent_for("f", vlm, ReportingStack(pose=START))
+    agent.goals.add((START.x + 3.0, START.y + 0.2), 0, seen_from=(START.x + 2.0, START.y))
+    rec = agent.step()
+    assert vlm.count("goal_action") == 0 and rec.stage == "goal"  # approached, not looked at
+
+
+def test_text_image_memory_uses_its_map_config_and_mosaic_width():
+    from wmnav_plan.policy.trajectory_map import TrajectoryMapConfig
+
+    vlm = ScriptedVLM(predict=predict([[1, 9, 1, 1, 1, 1]]), explore_action=explore_first,
+                      plan=always({"subtask": "explore", "goal_flag": False}), stop=always({"stop": False}))
+    cfg = TrajectoryMapConfig(span_m=6.0)
+    stack = ReportingStack(pose=Pose2D(1.0, 2.0, 0.0))
+    agent = agent_for("c", vlm, stack, trajectory_map=cfg, mosaic_width=480)
+    agent.step()
+    (req,) = requests(vlm, "predict")
+    expected = trajectory_map_image(stack.occupancy, Pose2D(1.0, 2.0, 0.0), [(1.0, 2.0)], [], cfg)
+    assert np.array_equal(req.images[1].rgb, expected.rgb) and "6 m" in req.prompt
+    assert req.images[0].rgb.shape[1] == 480 and req.images[0].semantic.shape[1] == 480
+
+
+def test_explanations_missing_from_the_reply_are_empty():
+    def reply(_req, _k):
+        return {"directions": [{"angle": a, "score": 5, **({"explanation": f"view {a}"} if a != 90 else {})}
+                               for a in ANGLES]}
+    vlm = ScriptedVLM(predict=reply, explore_action=explore_first,
+                      plan=always({"subtask": "explore", "goal_flag": False}))
+    rec = agent_for("f", vlm, ReportingStack()).step()
+    assert rec.explanations[1] == "" and rec.explanations[0] == "view 30"
+
+
+def test_a_view_with_floor_only_within_a_metre_is_not_blocked():
+    """Preset a masks directions without floor; floor up to a wall 0.95 m away is floor."""
+    vlm = ScriptedVLM(predict=predict([[1, 1, 9, 1, 5, 1]]), explore_action=explore_first,
+                      stop=always({"stop": False}))
+    stack = ReportingStack(walls=[0.3, 0.3, 0.95, 0.3, 3.0, 0.3])
+    agent_for("a", vlm, stack).step()
+    (stop,) = requests(vlm, "stop")
+    assert stop.images[0].semantic is stack.views[2].semantic
+
+
+def test_moves_back_need_both_coordinates_to_match():
+    from wmnav_plan.policy.proposer import Candidate
+
+    vlm = ScriptedVLM(predict=predict([[5, 5, 5, 5, 5, 5]]), explore_action=explore_first)
+    agent = agent_for("f", vlm, ReportingStack(), revisit_steps=1)
+    pose = Pose2D(3.0, -2.0, math.pi / 2)
+    back = Candidate(1, 1.0, math.pi, 10.0, 50.0, True, 1.0)         # ends at (3, -3)
+    side = Candidate(2, 1.5, -math.pi / 2, 60.0, 50.0, False, 2.0)   # ends at (4.5, -2)
+    agent.stood = [(4.5, 5.0), (3.0, -2.0)]  # same x as the side move's end, 7 m off in y
+    assert agent._not_back([back, side], pose) == [back, side]
