@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from wmnav_plan.perception.occupancy import OccupancyConfig, OccupancyMap
 from wmnav_plan.policy.frontier import frontier_sectors, nearest_frontier
@@ -224,6 +225,7 @@ def test_frontier_sectors_count_a_group_after_an_unreachable_or_ignored_one():
     state[5:15, 81] = -1                         # a second east gap, below the first...
     state[1:61, 70] = 1                          # ...behind a wall the robot cannot pass
     state[25:46, 70] = 0                         # (a door in it to the first gap)
+    state[20, 70:81] = 1                         # (the second gap's pocket sealed off)
     occ = OccupancyMap.from_layout(state, ORIGIN)
     x, y = occ.to_world(50, 30)
     got = frontier_sectors(occ, x, y, 0.0, HEADINGS_0, 40, 5.0, coarsen=1)
@@ -231,6 +233,11 @@ def test_frontier_sectors_count_a_group_after_an_unreachable_or_ignored_one():
     east = occ.to_world(35, 81)
     ignored = frontier_sectors(occ, x, y, 0.0, HEADINGS_0, 40, 5.0, coarsen=1, ignore=[east], ignore_radius=0.6)
     assert ignored[1] == pytest.approx(got[1]) and ignored[0] < got[0]
+    # an ignore point level with the gap but 3 m beyond it, and one at 0.5 m without a radius
+    for ignore, radius in (([(east[0] + 3.0, east[1])], 0.6), ([(east[0] - 0.5, east[1])], None)):
+        kw = {} if radius is None else {"ignore_radius": radius}
+        kept = frontier_sectors(occ, x, y, 0.0, HEADINGS_0, 40, 5.0, coarsen=1, ignore=ignore, **kw)
+        assert kept == pytest.approx(got)
 
 
 def test_frontier_sectors_off_the_grid_and_on_its_edges():
@@ -272,3 +279,45 @@ def test_frontier_sectors_group_diagonal_cells():
     cells = np.argwhere(fr)
     d = np.min(np.hypot(cells[:, 0] - 30, cells[:, 1] - 30)) * occ.resolution
     assert max(got) == pytest.approx(len(cells) / 100 * math.exp(-d / 5.0), rel=0.05)
+
+
+def test_nearest_frontier_defaults_take_a_group_of_eight_a_metre_away():
+    """A 1 x 3 strip of unknown cells has 8 frontier cells (min_size's default counts it);
+    1 m away it is beyond min_distance's default 0.5 m."""
+    state = np.zeros((60, 80), np.int8)
+    state[30, 40:43] = -1
+    occ = OccupancyMap.from_layout(state, ORIGIN)
+    assert int(frontier_mask(occ).sum()) == 8
+    got = nearest_frontier(occ, *occ.to_world(30, 20))
+    assert got is not None and occ.to_cell(*got)[1] in range(39, 44)
+
+
+def test_nearest_frontier_goes_on_past_a_group_too_close_and_judges_groups_by_their_nearest_cell():
+    state = np.zeros((60, 80), np.int8)
+    state[3, 17:20] = -1      # label 1 (first in raster order): 0.05 m from a robot at (2, 18)
+    state[10:50, 30] = -1     # a long group: its first cell far, its nearest 0.6 m from (45, 18)
+    state[44:48, 62] = -1     # a small one 2.2 m from (45, 18), its first cell the nearest
+    occ = OccupancyMap.from_layout(state, ORIGIN)
+    got = nearest_frontier(occ, *occ.to_world(2, 18), min_size=4)
+    assert got is not None and occ.to_cell(*got)[1] > 25  # not the too-close group: the next ones
+    got = nearest_frontier(occ, *occ.to_world(45, 18), min_size=4)
+    gi, gj = occ.to_cell(*got)
+    assert gj in range(28, 33)
+
+
+def test_frontier_sectors_value_a_later_small_group_by_its_own_cells():
+    """Two gaps: a 3 m one in the south wall (its frontier cells come first in raster order:
+    group 1) and a 0.6 m one in the east wall (group 2): the east one counts its own cells."""
+    state = np.ones((62, 82), np.int8)
+    state[1:61, 1:81] = 0
+    state[0, 11:71] = -1        # the south wall's 3 m gap: the first frontier cells in raster order
+    state[40:52, 81] = -1       # a 0.6 m gap in the east wall
+    occ = OccupancyMap.from_layout(state, ORIGIN)
+    fr = frontier_mask(occ)
+    labels = ndimage.label(fr, structure=np.ones((3, 3), int))[0]
+    east_cells = np.argwhere(fr[:, 75:]) + [0, 75]
+    assert labels[tuple(east_cells[0])] == 2 and len(east_cells) < 40
+    x, y = occ.to_world(45, 60)
+    got = frontier_sectors(occ, x, y, 0.0, HEADINGS_0, 40, 5.0, coarsen=1)
+    d = np.min(np.hypot(east_cells[:, 0] - 45, east_cells[:, 1] - 60)) * occ.resolution
+    assert got[0] == pytest.approx(len(east_cells) / 40 * math.exp(-d / 5.0), rel=0.06)
