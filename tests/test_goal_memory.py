@@ -106,6 +106,13 @@ def test_reject_in_view_drops_the_clusters_in_the_view(r, bearing_deg, inside):
     assert mem.given_up_in_view(P, 1.0, math.radians(40), 5.0) is inside
 
 
+def test_in_view_range_is_the_distance_from_the_robot():
+    pose = Pose2D(3.0, -2.0, -math.pi / 2 - 1.0)  # the view (bearing 1.0) looks along -y
+    mem = GoalMemory()
+    mem.add((3.0, -6.5), 0)  # 4.5 m ahead in that view
+    assert mem.reject_in_view(pose, 1.0, math.radians(40), 5.0) == 1
+
+
 def test_approach_move_from_a_turned_pose_off_the_origin():
     mem = GoalMemory()
     goal = polar(P, 4.0, 0.9)
@@ -139,6 +146,7 @@ def test_line_of_sight_off_the_origin_and_short_segments():
         return (np.abs(ys - 4.0) < 0.05) & (xs >= 2.0) & (xs <= 3.0)
     assert not line_of_sight(wall, 2.5, 3.0, 2.5, 6.0, clearance=0.3, step=0.01)
     assert line_of_sight(wall, 2.5, 3.0, 2.6, 3.9, clearance=0.3, step=0.01)
+    assert not line_of_sight(wall, 2.5, 3.0, 2.5, 4.5, clearance=0.3, step=0.01)  # the wall 0.5 m before the end
     assert not line_of_sight(wall, 2.0, 3.0, 3.0, 5.0, clearance=0.3, step=0.01)
     assert line_of_sight(wall, -2.5, 3.0, -2.5, 6.0, clearance=0.3, step=0.01)  # mirror in x: clear
     assert line_of_sight(wall, 2.5, -3.0, 2.5, -6.0, clearance=0.3, step=0.01)  # mirror in y: clear
@@ -177,15 +185,15 @@ def test_success_region_needs_a_close_sighting_within_stop_distance_off_the_orig
     assert not in_success_region(afar, P, occ)
 
 
-@pytest.mark.parametrize("shift", range(6))
+@pytest.mark.parametrize("shift", range(16))
 def test_a_one_cell_wall_always_blocks_the_line_of_sight(shift):
     """A wall one cell (5 cm) thick between the robot and the goal, at any sub-cell offset of
     the robot: the line of sight samples finely enough never to step over it."""
     state = np.zeros((100, 100), np.int8)
     state[:, 50] = 1
     occ = OccupancyMap.from_layout(state, (0.0, 0.0))
-    y = 2.5 + 0.01 * shift
-    robot = Pose2D(2.5 - 0.3 + 0.01 * shift, y, 0.0)
+    y = 2.5 + 0.005 * shift
+    robot = Pose2D(2.5 - 0.3 + 0.005 * shift, y, 0.0)
     mem = GoalMemory()
     mem.add((robot.x + 0.78, y), 0, seen_from=(robot.x, y))
     assert not in_success_region(mem, robot, occ)
