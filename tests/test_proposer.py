@@ -242,9 +242,11 @@ def test_the_turn_around_candidate_uses_the_marker_style():
 
 
 def test_lengths_equal_to_min_length_are_dropped_and_short_rays_never_offered():
-    view, nav = setup(walls_x=4.0)
-    capped = ActionProposer(ProposerConfig(max_length=0.75, min_length=0.75))
-    assert ray_candidates(capped.propose_exploration(nav, view, POSE)) == []
+    view, nav = setup(walls_x=4.0)  # (end points 1.1-1.2 m out are in the image)
+    assert ray_candidates(ActionProposer(ProposerConfig(max_length=1.2)).propose_exploration(nav, view, POSE))
+    for top in (1.2, 1.1):  # every length capped at min_length, or below it
+        capped = ActionProposer(ProposerConfig(max_length=top, min_length=1.2))
+        assert ray_candidates(capped.propose_exploration(nav, view, POSE)) == []
     view, nav = setup(walls_x=1.0)  # 0.66 x ~1 m: every ray too short
     assert ray_candidates(ActionProposer().propose_exploration(nav, view, POSE)) == []
 
@@ -325,3 +327,45 @@ def test_a_single_ray_is_tested_too():
     occ = OccupancyMap.from_layout(np.zeros((120, 140), np.int8), (1.3, -2.7))
     occ.explored[:] = True
     assert ActionProposer()._explored(occ, Pose2D(3.9, 0.2, 0.9), np.array([1.5]), np.array([-0.4])).tolist() == [True]
+
+
+def test_end_points_keep_the_configured_margin_off_the_image_edge():
+    view, nav = setup(walls_x=4.0)
+    p = ActionProposer(ProposerConfig(edge_margin=0.3))
+    m = 0.3 * min(SPEC.width, SPEC.height)
+    cands = ray_candidates(p.propose_exploration(nav, view, POSE))
+    assert cands and all(m <= c.u <= SPEC.width - 1 - m and m <= c.v <= SPEC.height - 1 - m for c in cands)
+    wide = ray_candidates(ActionProposer().propose_exploration(nav, view, POSE))
+    assert min(c.u for c in wide) < m
+
+
+def test_the_longest_rays_are_taken_first():
+    """A wall slanting away to the right: lengths grow left to right (below the cap); the
+    greedy selection keeps the longest ray and spaces the others from it."""
+    view, nav = setup(walls_x=None, boxes=tuple((1.4 + 0.1 * k, 0.9 - 0.15 * k, 1.5 + 0.1 * k, 1.05 - 0.15 * k, 2.0)
+                                                for k in range(14)))
+    p = ActionProposer()
+    theta = p.ray_angles(nav)
+    length = np.minimum(0.66 * nav.free_distance(theta), 1.7)
+    u, v = nav.polar_pixel(length, theta)
+    ok = (length > 0.75) & nav.in_image(u, v, p._margin(nav))
+    assert len(set(np.round(length[ok], 2))) > 5  # lengths differ
+    # the module doc's rule, written out: by decreasing length, keep a ray at least min_spacing
+    # from every ray kept before it
+    kept = []
+    for k in sorted(np.flatnonzero(ok), key=lambda k: (-length[k], k)):
+        if all(abs(theta[k] - theta[j]) >= p.min_spacing(nav) - 1e-9 for j in kept):
+            kept.append(k)
+    cands = ray_candidates(p.propose_exploration(nav, view, POSE))
+    assert sorted(c.theta for c in cands) == pytest.approx(sorted(theta[kept]))
+
+
+def test_the_explored_test_counts_cross_cells_on_the_maps_first_row_and_column():
+    occ = OccupancyMap.from_layout(np.zeros((40, 50), np.int8), (0.0, 0.0))
+    for i, j in ((0, 1), (0, 2), (1, 0), (2, 0)):
+        occ.explored[i, j] = True
+    pose = Pose2D(0.5 * 0.05, 0.5 * 0.05, 0.0)  # in cell (0, 0)
+    assert ActionProposer()._explored(occ, pose, np.array([0.01]), np.array([0.0])).tolist() == [True]
+    occ.explored[0, 1] = occ.explored[0, 2] = False  # (1, 0), (2, 0): column 0 only, 2 < 3
+    occ.explored[0, 1] = True
+    assert ActionProposer()._explored(occ, pose, np.array([0.01]), np.array([0.0])).tolist() == [True]
