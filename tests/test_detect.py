@@ -109,10 +109,22 @@ def test_a_box_of_four_depth_returns_is_located():
     assert box_point(v, Pose2D(0, 0, 0), to_box(80, 60, 83, 61), BOX_SCALE) is None  # three
 
 
-@pytest.mark.parametrize("d", [1.2, 4.5])
+@pytest.mark.parametrize("d", [1.2, 4.9])
 def test_boxes_inside_the_depth_range_are_located_at_their_depth(d):
-    fix = box_point(wall_view(d), Pose2D(0, 0, 0), to_box(60, 0, 100, 30), BOX_SCALE)
+    v = wall_view(d)
+    assert d < 2 or v.depth[0:20, 60:100].min() > 4.0  # (the z-depth there: within 1 m of the limit)
+    fix = box_point(v, Pose2D(0, 0, 0), to_box(60, 0, 100, 20), BOX_SCALE)
     assert fix is not None and not fix.far and fix.point[0] == pytest.approx(d, abs=0.03)
+
+
+def test_a_box_mostly_on_a_near_object_and_partly_beyond_the_limit_is_located_on_the_object():
+    """The box's top-left 50 columns show an object 1.2 m away, its other 30 columns the open
+    space above the floor beyond the depth limit: most of it has depth, so it is located."""
+    depth = cast(SPEC, 0.0, walls_x=None, boxes=((1.2, -0.0, 1.5, 3.0, 2.0),))
+    v = view_with(depth)
+    assert (v.depth[0:20, 30:80] < 2.0).all() and (v.depth[0:20, 82:110] >= SPEC.max_depth - 1e-3).all()
+    fix = box_point(v, Pose2D(0, 0, 0), to_box(30, 0, 110, 20), BOX_SCALE)
+    assert fix is not None and not fix.far and fix.point[0] == pytest.approx(1.2, abs=0.05)
 
 
 def test_a_far_box_keeps_the_bearing_of_its_centre_column():
