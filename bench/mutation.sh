@@ -10,9 +10,14 @@
 #   bench/mutation.sh world_model mpc policy                      # (mpc: ~1200 mutants, ~10 s each
 #                                                                  #  under load; test_mpc_codegen left
 #                                                                  #  out: it compiles C per mutant)
-#   bench/mutation.sh policy_wmnav                                # policy/wmnav.py alone
+#   bench/mutation.sh policy_wmnav                                # policy/wmnav.py alone (~920 mutants,
+#                                                                  #  ~20 min at --jobs 1)
+#   bench/mutation.sh policy_frontier policy_goal_memory policy_proposer policy_detect
+#                                                                  # the other policy files that decide
+#                                                                  #  (~350-440 mutants each, 2-5 min)
 #   bench/mutation.sh --jobs 1 --only '*MPCControllerǁstep__*' mpc  # only the mutants of matching names
-#                                                                  #  (mutmut's names, fnmatch globs; repeatable)
+#                                                                  #  (mutmut's names, fnmatch globs; repeatable:
+#                                                                  #  a part of a big module, or its survivors)
 #   bench/mutation.sh --list                                      # the known modules
 #
 # Each MODULE runs in its own copy of the worktree under ${TMPDIR:-/tmp}/wmnav-mutation/MODULE
@@ -56,7 +61,7 @@ while [[ $# -gt 0 ]]; do
     --jobs) JOBS="$2"; shift 2 ;;
     --only) ONLY+=("$2"); shift 2 ;;
     --list) for k in "${!MOD[@]}"; do echo "$k: ${MOD[$k]}"; done | sort; exit 0 ;;
-    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,23p' "$0"; exit 0 ;;
     -*) echo "mutation.sh: unknown option $1" >&2; exit 2 ;;
     *) break ;;
   esac
