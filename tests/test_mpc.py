@@ -48,7 +48,7 @@ def unicycle(state: np.ndarray, v: float, w: float, dt: float) -> np.ndarray:
 def closed_loop(mpc: MPCController, ref, start: np.ndarray, max_steps: int, t0: float = 0.0):
     """Robot: commands clipped to the rate limits (as `Robot.step` does) and held for DT;
     the MPC sees the exact pose (yaw wrapped) and the applied speeds. Returns errors to the
-    reference (m), commands, solve times (ms), final pose."""
+    reference (m), commands, (solve ms, tick ms, SQP iterations) per tick, final pose."""
     mpc.set_reference(ref, t0=t0)
     st, v, w = start.astype(float), 0.0, 0.0
     errs, cmds, ms = [], [], []
@@ -60,7 +60,7 @@ def closed_loop(mpc: MPCController, ref, start: np.ndarray, max_steps: int, t0: 
         if mpc.done:
             break
         cmds.append((cmd.v, cmd.omega, v, w))
-        ms.append((mpc.last_solve_ms, tick))
+        ms.append((mpc.last_solve_ms, tick, mpc.last_iterations))
         v = float(np.clip(cmd.v, v - ACCEL * DT, v + ACCEL * DT))
         w = float(np.clip(cmd.omega, w - ALPHA * DT, w + ALPHA * DT))
         st = unicycle(st, v, w, DT)
@@ -88,6 +88,12 @@ def test_tracks_trajectory_with_initial_offset_and_stops(default_mpc, trajectory
     assert np.all(np.abs(cmds[:, 0] - cmds[:, 2]) <= ACCEL * DT + 1e-6)
     assert np.all(np.abs(cmds[:, 1] - cmds[:, 3]) <= ALPHA * DT + 1e-6)
     assert mpc.fallbacks == 0 and mpc.failures == 0
+    # the warm start (the last plan shifted by a stage): warm ticks converge in one or two SQP
+    # iterations, most in one (iteration counts, not times: from the reference each tick
+    # would take 2-4, bench/mpc.py)
+    iters = ms[1:, 2]
+    assert iters.max() <= 2 and np.mean(iters == 1) >= 0.6
+    assert ms[0, 2] <= 4  # the first tick, from the reference as the guess
     assert mpc.last_solver == "none" and mpc.last_status == "done"
     assert mpc.step((final[0], final[1], final[2]), 0.0, 0.0, 1e3) == VelocityCommand(0.0, 0.0)
 
@@ -95,7 +101,60 @@ def test_tracks_trajectory_with_initial_offset_and_stops(default_mpc, trajectory
 def test_no_reference_commands_stop() -> None:
     mpc = MPCController(MPCConfig(horizon=5))
     assert mpc.step((0.0, 0.0, 0.0), 0.3, 0.0, 0.0) == VelocityCommand(0.0, 0.0)
-    assert mpc.last_status == "idle" and not mpc.done
+    assert mpc.last_status == "idle" and not mpc.done and mpc.last_solve_ms == 0.0
+
+
+def test_solve_time_is_part_of_the_tick(trajectory) -> None:
+    """last_solve_ms measures the solver calls inside a step (a consistency check, no bound
+    on how long they take): non-negative and no longer than the step itself."""
+    mpc = MPCController(MPCConfig(horizon=10))
+    mpc.set_reference(trajectory, t0=0.0)
+    for k in range(3):
+        t0 = time.perf_counter()
+        mpc.step((1.0, 1.0, 0.3), 0.0, 0.0, k * DT)
+        wall_ms = 1e3 * (time.perf_counter() - t0)
+        assert mpc.last_status == "ok" and 0.0 < mpc.last_solve_ms <= wall_ms
+
+
+def test_done_at_the_first_tick_at_the_references_end() -> None:
+    """A robot standing at the reference's end: done on the tick at the reference's duration
+    (ticks within half a period of it count), not before and not one later."""
+    ref = straight_west(6.0)
+    end = ref.states[-1]
+    mpc = MPCController(MPCConfig(horizon=10))
+    mpc.set_reference(ref, t0=1.0)
+    ticks = 0
+    while not mpc.done and ticks < 100:
+        mpc.step((end[0], end[1], end[2]), 0.0, 0.0, 1.0 + ticks * DT)
+        ticks += 1
+    assert mpc.done and mpc.reached and ticks - 1 == 60
+
+
+def test_reaching_the_end_needs_both_coordinates_and_giving_up_is_logged(caplog) -> None:
+    """Standing at the end's x but 0.5 m off in y is not reaching it: the controller gives up
+    after settle_time, with a warning; reaching it logs nothing."""
+    ref = straight_west(2.0)
+    end = ref.states[-1]
+    for dy, reached in ((0.5, False), (0.0, True)):
+        mpc = MPCController(MPCConfig(horizon=10, settle_time=0.5))
+        mpc.set_reference(ref, t0=0.0)
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="wmnav_plan.control.mpc"):
+            t = 0.0
+            while not mpc.done and t < 5.0:
+                mpc.step((end[0], end[1] + dy, end[2]), 0.0, 0.0, t)
+                t += DT
+        assert mpc.done and mpc.reached is reached
+        assert ("settle_time" in caplog.text) is (not reached)
+
+
+def test_a_measured_reverse_speed_within_v_rev_is_the_start_state() -> None:
+    ref = straight_west(3.0)
+    for v_rev, start_v in ((0.2, -0.15), (0.0, 0.0)):
+        mpc = MPCController(MPCConfig(horizon=10, v_rev=v_rev))
+        mpc.set_reference(ref, t0=0.0)
+        mpc.step((0.0, 0.0, math.pi), -0.15, 0.0, 0.0)
+        assert mpc.last_status == "ok" and mpc.predicted[0, 3] == pytest.approx(start_v)
 
 
 def straight_west(t_end: float = 6.0) -> TimedReference:
@@ -107,14 +166,20 @@ def straight_west(t_end: float = 6.0) -> TimedReference:
     return TimedReference(t, states)
 
 
-@pytest.mark.parametrize("solver", ["sqp", "fatrop", "ipopt"])
-def test_heading_wrap_does_not_spin(solver: str) -> None:
+@pytest.mark.parametrize("solver, turns", [("sqp", 0), ("fatrop", 0), ("ipopt", 0), ("sqp", 2)])
+def test_heading_wrap_does_not_spin(solver: str, turns: int) -> None:
+    """The robot's yaw is wrapped (-pi + 0.05), the reference's is pi (or pi plus two full
+    turns: a reference's yaw is continuous along the way, whatever it turned before)."""
     mpc = MPCController(MPCConfig(solver=solver))
-    errs, cmds, ms, final = closed_loop(mpc, straight_west(), np.array([0.0, 0.03, -math.pi + 0.05]), 120, t0=5.0)
+    ref = straight_west()
+    ref.states[:, 2] += turns * 2.0 * math.pi
+    errs, cmds, ms, final = closed_loop(mpc, ref, np.array([0.0, 0.03, -math.pi + 0.05]), 120, t0=5.0)
     assert mpc.done
     assert np.abs(cmds[:, 1]).max() < 0.6  # no full turn the wrong way round
     assert float(np.sqrt(np.mean(errs**2))) < 0.05
     assert mpc.fallbacks == 0
+    if solver == "sqp":  # the warm start follows the wrap too: no tick starts a turn off
+        assert ms[1:, 2].max() <= 2
 
 
 @pytest.mark.parametrize("solver", ["sqp", "fatrop"])
@@ -144,7 +209,18 @@ def test_fallback_on_corrupt_warm_start(default_mpc, trajectory, monkeypatch) ->
         self._w0[5:] = np.nan
 
     monkeypatch.setattr(MPCController, "_warm_start", corrupt)
+    primary_calls = []
+    solve = type(mpc._primary).__call__
+
+    def counted(self):
+        if self is mpc._primary:
+            primary_calls.append(1)
+        return solve(self)
+
+    monkeypatch.setattr(type(mpc._primary), "__call__", counted)
     cmd = mpc.step((1.0, 1.0, 0.3), 0.0, 0.0, 0.1)
+    assert primary_calls == []  # never given the NaNs
+    monkeypatch.setattr(type(mpc._primary), "__call__", solve)
     assert mpc.fallbacks == 1 and mpc.last_solver == "ipopt" and mpc.last_status == "fallback"
     assert math.isfinite(cmd.v) and math.isfinite(cmd.omega)
     monkeypatch.setattr(MPCController, "_warm_start", original)
@@ -161,9 +237,13 @@ def test_both_solvers_failing_is_counted_and_safe(trajectory, monkeypatch) -> No
     mpc.set_reference(trajectory, t0=0.0)
     first = mpc.step((1.0, 1.0, 0.3), 0.0, 0.0, 0.0)
     monkeypatch.setattr(type(mpc._primary), "__call__", lambda self: False)  # every solver fails
+    plan = mpc.predicted.copy()
     cmd = mpc.step((1.0, 1.0, 0.3), first.v, first.omega, 0.1)
-    assert mpc.failures == 1 and mpc.fallbacks == 1 and mpc.last_status == "failed"
-    assert abs(cmd.v - first.v) <= ACCEL * DT + 1e-6  # continues the previous plan
+    assert mpc.failures == 1 and mpc.fallbacks == 1 and mpc.last_status == "failed" and mpc.last_solver == "none"
+    assert abs(cmd.v - first.v) <= ACCEL * DT + 1e-6  # continues the previous plan:
+    assert (cmd.v, cmd.omega) == pytest.approx((plan[2, 3], plan[2, 4]))  # its next stage's speeds
+    mpc.step((1.0, 1.0, 0.3), cmd.v, cmd.omega, 0.2)
+    assert mpc.failures == 2 and mpc.fallbacks == 2
     fresh = MPCController(MPCConfig(horizon=10))
     fresh.set_reference(trajectory, t0=0.0)
     assert fresh.step((1.0, 1.0, 0.3), 0.0, 0.0, 0.0) == VelocityCommand(0.0, 0.0)
