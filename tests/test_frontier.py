@@ -221,12 +221,13 @@ HEADINGS_0 = [0.0, math.pi / 2, math.pi, -math.pi / 2]
 def test_frontier_sectors_count_a_group_after_an_unreachable_or_ignored_one():
     occ = sectors_room()
     state = occ.state.copy()
-    state[1:20, 81] = 1
-    state[5:15, 81] = -1                         # a second east gap, below the first...
+    state[1:20, 81] = -1                         # a second east gap, below the first...
     state[1:61, 70] = 1                          # ...behind a wall the robot cannot pass
     state[25:46, 70] = 0                         # (a door in it to the first gap)
-    state[20, 70:81] = 1                         # (the second gap's pocket sealed off)
+    state[20, 70:82] = 1                         # (the second gap's pocket sealed off)
     occ = OccupancyMap.from_layout(state, ORIGIN)
+    labels, n = ndimage.label(frontier_mask(occ), structure=np.ones((3, 3), int))
+    assert n == 3 and labels[10, 80] == 1  # the pocket's frontier is the first group
     x, y = occ.to_world(50, 30)
     got = frontier_sectors(occ, x, y, 0.0, HEADINGS_0, 40, 5.0, coarsen=1)
     assert got[0] > 0 and got[1] > 0
@@ -296,7 +297,7 @@ def test_nearest_frontier_goes_on_past_a_group_too_close_and_judges_groups_by_th
     state = np.zeros((60, 80), np.int8)
     state[3, 17:20] = -1      # label 1 (first in raster order): 0.05 m from a robot at (2, 18)
     state[10:50, 30] = -1     # a long group: its first cell far, its nearest 0.6 m from (45, 18)
-    state[44:48, 62] = -1     # a small one 2.2 m from (45, 18), its first cell the nearest
+    state[44:48, 50] = -1     # a small one 1.6 m from (45, 18), its first cell the nearest
     occ = OccupancyMap.from_layout(state, ORIGIN)
     got = nearest_frontier(occ, *occ.to_world(2, 18), min_size=4)
     assert got is not None and occ.to_cell(*got)[1] > 25  # not the too-close group: the next ones
