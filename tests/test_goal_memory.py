@@ -147,6 +147,10 @@ def test_line_of_sight_off_the_origin_and_short_segments():
     assert not line_of_sight(wall, 2.5, 3.0, 2.5, 6.0, clearance=0.3, step=0.01)
     assert line_of_sight(wall, 2.5, 3.0, 2.6, 3.9, clearance=0.3, step=0.01)
     assert not line_of_sight(wall, 2.5, 3.0, 2.5, 4.5, clearance=0.3, step=0.01)  # the wall 0.5 m before the end
+
+    def goal(xs, ys):  # the object itself: the last 0.15 m before the goal point (2.5, 3.9)
+        return (ys >= 3.75) & (np.abs(xs - 2.5) < 0.1)
+    assert line_of_sight(goal, 2.5, 3.0, 2.5, 3.9, clearance=0.3, step=0.01)
     assert not line_of_sight(wall, 2.0, 3.0, 3.0, 5.0, clearance=0.3, step=0.01)
     assert line_of_sight(wall, -2.5, 3.0, -2.5, 6.0, clearance=0.3, step=0.01)  # mirror in x: clear
     assert line_of_sight(wall, 2.5, -3.0, 2.5, -6.0, clearance=0.3, step=0.01)  # mirror in y: clear
