@@ -76,8 +76,9 @@ def test_given_up_places_are_judged_by_distance_in_both_axes():
     assert not mem.is_given_up((-3.0, 2.0)) and not mem.is_given_up((3.0, -2.0))
 
 
-def test_approach_ended_counts_a_failure_only_outside_the_stop_distance_without_progress():
-    for end, start, failed in (((3.0, 1.3), 3.0, 0),    # ended 0.7 m away: inside stop_distance
+def test_approach_ended_counts_a_failure_only_without_progress():
+    for end, start, failed in (((3.0, 1.3), 3.0, 0),    # ended 0.7 m away, 2.3 m closer
+                               ((3.0, 1.3), 0.8, 1),    # 0.7 m away (inside stop_distance) but only 0.1 closer
                                ((3.0, 0.5), 2.0, 0),    # 1.5 m away, 0.5 m closer than at the start
                                ((3.0, 0.5), 1.6, 1),    # 1.5 m away, only 0.1 m closer
                                ((-3.0, 0.5), 6.3, 1)):  # 6.2 m away, 0.1 closer (the mirror image: 1.5)
