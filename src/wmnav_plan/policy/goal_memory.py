@@ -289,9 +289,7 @@ def reachable_end(memory: GoalMemory, pose: Pose2D, occupancy,
     if occupancy.in_bounds(ie, je) and np.isfinite(dist[ie, je]):
         return None
     ii, jj = np.nonzero(np.isfinite(dist))
-    x0, y0 = occupancy.origin
-    xs = x0 + (jj + 0.5) * occupancy.resolution
-    ys = y0 + (ii + 0.5) * occupancy.resolution
+    xs, ys = occupancy.frame.centres(ii, jj)
     near = np.hypot(xs - gx, ys - gy) <= cfg.stop_distance - REACH_MARGIN
     blocked = blocked_on(occupancy, cfg.sight_height)
     for k in np.flatnonzero(near)[np.argsort(dist[ii[near], jj[near]], kind="stable")]:
