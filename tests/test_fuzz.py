@@ -1,6 +1,8 @@
 """Fuzzing with hypothesis: what reads outside input never raises anything but its own error.
 
-- the VLM reply parser: 10,000 generated replies per task (slow): never an exception, the value
+- the VLM reply parser: 2,000 generated replies per task (slow; 10,000 per task, as before,
+  took 5 minutes of the suite: almost all of it hypothesis drawing the replies, not the
+  parser; raise PARSER_EXAMPLES for a longer run): never an exception, the value
   always valid for the task, every failure a counted fallback, never the parser's last-guard
   branch ("reader failed", which would hide a bug);
 - the house loaders (ours and ProcTHOR): a HouseError with a message, or a valid house;
@@ -156,7 +158,7 @@ def _check_value(task: str, value, n_markers: int) -> None:
         assert value.action == low or 0 <= value.action <= n_markers
 
 
-PARSER_EXAMPLES = 10_000
+PARSER_EXAMPLES = 2_000
 TASKS = ("predict", "plan", "explore_action", "goal_action", "stop")
 PARSER_COUNTS: dict[str, dict[str, int]] = {}
 
