@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from wmnav_plan.interfaces import Pose2D
-from wmnav_plan.perception.occupancy import OccupancyMap
+from wmnav_plan.perception.occupancy import OccupancyConfig, OccupancyMap
 from wmnav_plan.policy.goal_memory import (GoalMemory, GoalMemoryConfig, approach_move, blocked_on, facing_view,
-                                           in_success_region, line_of_sight)
+                                           in_success_region, line_of_sight, target_in_sight)
 
 P = Pose2D(3.0, -2.0, 0.7)
 
@@ -202,3 +202,55 @@ def test_a_one_cell_wall_always_blocks_the_line_of_sight(shift):
     mem = GoalMemory()
     mem.add((robot.x + 0.78, y), 0, seen_from=(robot.x, y))
     assert not in_success_region(mem, robot, occ)
+
+
+def _doorway(x0: float = 1.3, y0: float = -2.7) -> OccupancyMap:
+    """A wall along row 60 (y = y0 + 3.0 m) with a 1.0 m door in columns 60-79 (x = x0 + 3.0
+    to x0 + 4.0 m); occupied as a layout (inf top heights: walls)."""
+    state = np.zeros((120, 140), np.int8)
+    state[60, :] = 1
+    state[60, 60:80] = 0
+    return OccupancyMap.from_layout(state, (x0, y0))
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (0.37, -0.21)])
+def test_a_sight_line_grazing_a_door_jamb_is_not_in_the_success_region(offset):
+    """The robot in the hallway before a door, the target 0.75 m away inside the room and
+    beside the door: the centre line passes the jamb 0.08 m off it (clear), but the object's
+    near part is behind the wall; from the middle of the doorway it is in the region. The
+    same at another map origin."""
+    x0, y0 = 1.3 + offset[0], -2.7 + offset[1]
+    occ = _doorway(x0, y0)
+    wall_y, jamb_x = y0 + 3.025, x0 + 3.0
+    target = (jamb_x - 0.15, wall_y + 0.38)
+    mem = GoalMemory()
+    mem.add(target, 0, seen_from=(jamb_x + 0.3, wall_y - 0.3))
+    cfg = mem.config
+    grazing = Pose2D(jamb_x + 0.28, wall_y - 0.25, 2.0)
+    d = math.hypot(target[0] - grazing.x, target[1] - grazing.y)
+    assert d < cfg.stop_distance
+    blocked = blocked_on(occ, cfg.sight_height)
+    assert line_of_sight(blocked, grazing.x, grazing.y, *target, cfg.los_clearance, 0.5 * occ.resolution)
+    assert not target_in_sight(mem, occ, grazing.x, grazing.y)
+    assert not in_success_region(mem, grazing, occ)
+    inside = Pose2D(jamb_x + 0.45, wall_y + 0.05, 2.8)  # in the doorway, 0.69 m from the target
+    assert math.hypot(target[0] - inside.x, target[1] - inside.y) < cfg.stop_distance
+    assert target_in_sight(mem, occ, inside.x, inside.y)
+    assert in_success_region(mem, inside, occ)
+    narrow = GoalMemory(GoalMemoryConfig(sight_halfwidth=0.0))  # the band off: the old rule
+    narrow.add(target, 0, seen_from=(jamb_x + 0.3, wall_y - 0.3))
+    assert in_success_region(narrow, grazing, occ)
+
+
+def test_the_sight_band_never_fails_at_the_robot_beside_a_wall():
+    """A robot as close to a wall as the inflated map lets it (inflation radius), looking along
+    the wall at a target 0.7 m ahead: the band's parallel on the wall side stays clear."""
+    state = np.zeros((100, 100), np.int8)
+    state[40, :] = 1
+    occ = OccupancyMap.from_layout(state, (0.0, 0.0))
+    res = occ.resolution
+    y = 41 * res + OccupancyConfig().inflation_radius + 0.01
+    mem = GoalMemory()
+    mem.add((2.7, y), 0, seen_from=(2.0, y))
+    assert GoalMemoryConfig().sight_halfwidth <= OccupancyConfig().inflation_radius
+    assert in_success_region(mem, Pose2D(2.0, y, 0.0), occ)

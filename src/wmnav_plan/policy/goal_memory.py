@@ -81,6 +81,13 @@ class GoalMemoryConfig:
     """Line of sight: only occupied cells whose highest seen point reaches this height block
     it (walls, tall furniture), metres: the camera at 0.88 m sees over a TV stand or a bed to
     the object on or behind it. Beyond the paper (which has no line-of-sight rule)."""
+    sight_halfwidth: float = 0.2
+    """Line of sight is a band: the segment and its two parallels this far either side must
+    all be clear, metres (at most the occupancy map's inflation radius, so the band never
+    fails at the robot's own position). The located point is one point of an object that
+    extends beside and towards the robot; a sight line grazing a wall corner (a door jamb)
+    leaves the object's near part hidden behind it, outside the success region (which
+    needs its nearest part in sight)."""
 
     @property
     def stop_distance(self) -> float:
@@ -271,7 +278,7 @@ def reachable_end(memory: GoalMemory, pose: Pose2D, occupancy,
     """Where the final approach to the target should end when `end` (world x, y) cannot be
     reached from the pose over the map's non-inflated cells (unknown counts as free, as in
     the executor's planning grid): the reachable cell centre nearest by path that lies within
-    stop_distance - REACH_MARGIN of the target with it in sight (over low furniture). None
+    stop_distance - REACH_MARGIN of the target with it in sight (`target_in_sight`). None
     when `end` is reachable, or nothing qualifies (the approach then goes as it was)."""
     t = memory.target
     if t is None or occupancy.state.size == 0:
@@ -291,10 +298,8 @@ def reachable_end(memory: GoalMemory, pose: Pose2D, occupancy,
     ii, jj = np.nonzero(np.isfinite(dist))
     xs, ys = occupancy.frame.centres(ii, jj)
     near = np.hypot(xs - gx, ys - gy) <= cfg.stop_distance - REACH_MARGIN
-    blocked = blocked_on(occupancy, cfg.sight_height)
     for k in np.flatnonzero(near)[np.argsort(dist[ii[near], jj[near]], kind="stable")]:
-        if line_of_sight(blocked, float(xs[k]), float(ys[k]), gx, gy, cfg.los_clearance,
-                         0.5 * occupancy.resolution):
+        if target_in_sight(memory, occupancy, float(xs[k]), float(ys[k])):
             return float(xs[k]), float(ys[k])
     return None
 
@@ -319,6 +324,23 @@ def line_of_sight(blocked, x0: float, y0: float, x1: float, y1: float, clearance
     return not bool(np.any(blocked(x0 + t * (x1 - x0), y0 + t * (y1 - y0))))
 
 
+def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float) -> bool:
+    """The target is in sight from world (x, y): `line_of_sight` over low furniture
+    (sight_height) on the segment to the target's point and on its parallels
+    sight_halfwidth either side. False without a target."""
+    t = memory.target
+    if t is None:
+        return False
+    cfg = memory.config
+    gx, gy = t.point
+    blocked = blocked_on(occupancy, cfg.sight_height)
+    d = math.hypot(gx - x, gy - y)
+    nx, ny = ((y - gy) / d, (gx - x) / d) if d > 1e-9 else (0.0, 0.0)
+    return all(line_of_sight(blocked, x + s * nx, y + s * ny, gx + s * nx, gy + s * ny, cfg.los_clearance,
+                             0.5 * occupancy.resolution)
+               for s in (0.0, cfg.sight_halfwidth, -cfg.sight_halfwidth))
+
+
 def blocked_on(occupancy, min_height: float = -np.inf):
     """`blocked(xs, ys)` for `line_of_sight` on an occupancy map: occupied cells whose highest
     seen obstacle point (OccupancyMap.top_heights) is at least `min_height` (unknown and
@@ -341,7 +363,8 @@ def blocked_on(occupancy, min_height: float = -np.inf):
 
 def in_success_region(memory: GoalMemory, pose: Pose2D, occupancy) -> bool:
     """The stop rule: the target has been seen from close by, and it is within
-    stop_distance of the pose and in line of sight (over low furniture: sight_height)."""
+    stop_distance of the pose and in sight (`target_in_sight`: over low furniture, a band
+    2 * sight_halfwidth wide)."""
     t = memory.target
     if t is None:
         return False
@@ -351,5 +374,4 @@ def in_success_region(memory: GoalMemory, pose: Pose2D, occupancy) -> bool:
     gx, gy = t.point
     if math.hypot(gx - pose.x, gy - pose.y) > cfg.stop_distance:
         return False
-    return line_of_sight(blocked_on(occupancy, cfg.sight_height), pose.x, pose.y, gx, gy, cfg.los_clearance,
-                         0.5 * occupancy.resolution)
+    return target_in_sight(memory, occupancy, pose.x, pose.y)
