@@ -79,10 +79,13 @@ def test_baselines_run_on_the_same_stack(env, agent, detector):
     res = _run(env, house, "toilet", agent=agent, steps=6, detector=detector)
     assert not res.trace.error
     assert res.metrics["collisions"] == 0
-    # the shared VLM detector asks PredictVLM every step; the semantic camera asks nothing
+    # the shared VLM detector asks PredictVLM every step (VLMnav, with one view: GoalVLM on
+    # it); the semantic camera asks nothing (VLMnav's VLM still picks its moves); no agent
+    # votes to stop
     tasks = {c.task for r in res.trace.records for c in r.vlm_calls}
+    assert "stop" not in tasks
     if agent == "vlmnav":
-        assert "explore_action" in tasks or "stop" in tasks
+        assert "explore_action" in tasks and ("goal_action" in tasks) == (detector == "vlm")
     elif detector == "vlm":
         assert "predict" in tasks and len(res.trace.records[0].vlm_calls) >= 1
     else:

@@ -11,7 +11,8 @@
   the same stop rule as WMNav. Moves are capped at the proposer's max_length (1.7 m, WMNav's),
   the same for every agent.
 - `VLMnavAgent` (VLMnav-style): a single forward view, the one-stage proposer's markers,
-  the VLM picks one (0 = turn around), and a VLM stop vote each step.
+  the VLM picks one (0 = turn around); the goal noticed on that view by the shared detector
+  and stopped at by the same rule (VLMnav's own stop vote each step is an option).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from wmnav_plan.vocabulary import GOAL_NAMES
 from wmnav_plan.vlm.client import VLMClient
 from wmnav_plan.vlm.parsing import FALLBACK_MOVE
 
-from .detect import DETECTORS, DetectorConfig, semantic_views, sighting_blind_range, vlm_locate
+from .detect import DETECTORS, DetectorConfig, locate_in_view, semantic_views, sighting_blind_range, vlm_locate
 from .frontier import nearest_frontier
 from .markers import draw_markers
 from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, facing_view, in_success_region
@@ -86,9 +87,7 @@ class _Base:
         target cluster on a fresh sighting, or head for the target; None when there is none.
         Near the target (GoalMemory.look_distance) the view facing it is the one looked at."""
         pose = self.stack.pose
-        if self.approaching is not None:
-            self.goals.approach_ended(*self.approaching, pose)
-        self.approaching = None
+        self._end_approach(pose)
         target = self.goals.target
         facing = None
         if target is not None and math.hypot(target.point[0] - pose.x, target.point[1] - pose.y) <= self.goals.look_distance(target):
@@ -104,6 +103,17 @@ class _Base:
                                           self.semantic.max_range)
         else:
             self._vlm_detect(rec, pano, pose, facing)
+        return self._approach_target(rec, pose)
+
+    def _end_approach(self, pose) -> None:
+        """Book the last move's approach (GoalMemory.approach_ended)."""
+        if self.approaching is not None:
+            self.goals.approach_ended(*self.approaching, pose)
+        self.approaching = None
+
+    def _approach_target(self, rec: StepRecord, pose) -> PolarAction | None:
+        """After detection: stop inside the success region of the target, or the move
+        towards it; None without a target."""
         target = self.goals.target
         if target is None:
             return None
@@ -115,6 +125,18 @@ class _Base:
         self.approaching = (target.id, d)
         return PolarAction(r, theta)
 
+    def _locate_in(self, rec: StepRecord, view, pose, reject: bool) -> None:
+        """GoalVLM on one view (`vlm_locate`): a located point joins the goal clusters; a reply
+        of "not really there" drops the clusters in the view when `reject` (the view was
+        looked at for a target) and the robot is not too close to see the floor before it."""
+        nav = compute_navigability(view, self.navigability)
+        point, chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
+        if chosen is None and cands and reject and not self.goals.near_blind(pose):
+            self.goals.reject_in_view(pose, view.yaw_offset, 0.5 * math.radians(view.spec.hfov_deg),
+                                      view.spec.max_depth + self.goal_config.merge_radius)
+        elif point is not None:
+            self.goals.add(point, self.k, seen_from=(pose.x, pose.y), blind_range=sighting_blind_range(rec, view))
+
     def _vlm_detect(self, rec: StepRecord, pano, pose, facing: int | None) -> None:
         """PredictVLM on the mosaic; GoalVLM on the view facing a near target (`facing`), else
         on the first view PredictVLM scores 10."""
@@ -124,16 +146,8 @@ class _Base:
         rec.scores = scores
         rec.goal_views = [i for i, s in enumerate(scores) if s >= 10]
         i = facing if facing is not None else (rec.goal_views[0] if rec.goal_views else None)
-        if i is None:
-            return
-        view = pano.views[i]
-        nav = compute_navigability(view, self.navigability)
-        point, chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
-        if chosen is None and cands and not self.goals.near_blind(pose):
-            self.goals.reject_in_view(pose, view.yaw_offset, 0.5 * math.radians(view.spec.hfov_deg),
-                                      view.spec.max_depth + self.goal_config.merge_radius)
-        elif point is not None:
-            self.goals.add(point, self.k, seen_from=(pose.x, pose.y), blind_range=sighting_blind_range(rec, view))
+        if i is not None:
+            self._locate_in(rec, pano.views[i], pose, reject=True)
 
 
 @dataclass(frozen=True)
@@ -232,18 +246,33 @@ class VLMnavConfig:
     navigability: NavigabilityConfig = field(default_factory=NavigabilityConfig)
     fallback_move: float = 0.2
     """Forward move when the action reply cannot be parsed, metres."""
+    detector: str = "vlm"
+    """The shared goal detector, on the forward view: "vlm" - GoalVLM's dense-ray marker (the
+    reading WMNav and the other baselines use once PredictVLM scores a direction 10; VLMnav
+    has one view, so GoalVLM is asked on it each step, and its "not really there" drops a
+    target only when the robot looks at it from near), or "semantic" (policy.detect)."""
+    goal: GoalMemoryConfig = field(default_factory=GoalMemoryConfig)
+    """Goal clusters and the stop rule (as every agent's)."""
+    semantic: DetectorConfig = field(default_factory=DetectorConfig)
+    """Thresholds of the semantic detector."""
+    stop_vote: bool = False
+    """VLMnav's own rule instead of the shared detector: the VLM votes each step whether to
+    stop here (prompts/stop.txt) and the episode ends on a yes. Off in comparisons: it
+    measures the stop prompt as much as exploration."""
 
 
 class VLMnavAgent(_Base):
-    """VLMnav-style: forward view only, one-stage proposer, VLM action choice and stop vote."""
+    """VLMnav-style: forward view only, one-stage proposer, VLM action choice; the goal seen,
+    located and stopped at with the shared detector and stop rule (or VLMnav's own stop
+    vote: VLMnavConfig.stop_vote)."""
 
     name = "vlmnav"
 
     def __init__(self, config: VLMnavConfig, vlm: VLMClient) -> None:
-        self.config = config
-        self.vlm = vlm
-        self.proposer = ActionProposer(config.proposer)
-        self.goal_config = GoalMemoryConfig()
+        self.config = c = config
+        super().__init__(c.detector, c.goal, c.semantic, vlm, ActionProposer(c.proposer), c.navigability)
+        if vlm is None:
+            raise ValueError("the vlmnav agent needs a VLM (it picks its moves)")
 
     def reset(self, goal_category: str, stack: NavStack) -> None:
         super().reset(goal_category, stack)
@@ -254,11 +283,18 @@ class VLMnavAgent(_Base):
         view = self.stack.robot.capture(0.0)
         pose = self.stack.pose
         self.stack.occupancy.integrate(view, pose)
-        img = VLMImage(view.rgb, view.semantic, view.labels, (), "forward")
-        stop = self.vlm.ask(rec, "stop", "stop", [img], goal=self.goal, subtask=GOAL_NAMES[self.goal])
-        if stop.stop:
-            rec.stop, rec.stop_reason = True, StopReason.STOP_VLM
-            return rec
+        if self.config.stop_vote:
+            stop = self.vlm.ask(rec, "stop", "stop", [VLMImage(view.rgb, view.semantic, view.labels, (), "forward")],
+                                goal=self.goal, subtask=GOAL_NAMES[self.goal])
+            if stop.stop:
+                rec.stop, rec.stop_reason = True, StopReason.STOP_VLM
+                return rec
+        else:
+            action = self._detect_forward(rec, view, pose)
+            if rec.stop:
+                return rec
+            if action is not None:
+                return self._execute(rec, action)
         nav = compute_navigability(view, self.config.navigability)
         cands = self.proposer.propose_exploration(nav, view, pose, explored=self.stack.occupancy,
                                                   steps_since_turnaround=self.since_turnaround)
@@ -281,3 +317,23 @@ class VLMnavAgent(_Base):
             c = next(c for c in real if c.number == act.action)
             action = PolarAction(c.r, c.theta)
         return self._execute(rec, action)
+
+    def _detect_forward(self, rec: StepRecord, view, pose) -> PolarAction | None:
+        """The shared detector on the forward view, then the approach or the stop
+        (`_approach_target`)."""
+        self._end_approach(pose)
+        target = self.goals.target
+        half_fov = 0.5 * math.radians(view.spec.hfov_deg)
+        looking = target is not None and \
+            math.hypot(target.point[0] - pose.x, target.point[1] - pose.y) <= self.goals.look_distance(target) and \
+            abs(wrap_angle(math.atan2(target.point[1] - pose.y, target.point[0] - pose.x) - pose.yaw - view.yaw_offset)) <= half_fov
+        if self.detector == "semantic":
+            xy = locate_in_view(view, pose, self.goal, self.semantic)
+            rec.goal_views = [0] if xy is not None else []
+            if xy is not None:
+                self.goals.add(xy, self.k, seen_from=(pose.x, pose.y))
+            elif looking and not self.goals.near_blind(pose):
+                self.goals.reject_in_view(pose, view.yaw_offset, half_fov, self.semantic.max_range)
+        else:
+            self._locate_in(rec, view, pose, reject=looking)
+        return self._approach_target(rec, pose)

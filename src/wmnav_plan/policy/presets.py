@@ -45,7 +45,7 @@ AGENTS = ("wmnav", "vlmnav", "frontier", "random")
 
 def needs_vlm(agent: str, detector: str = "vlm") -> bool:
     """Whether `agent` with `detector` calls a VLM."""
-    return agent in ("wmnav", "vlmnav") or detector == "vlm"
+    return agent in ("wmnav", "vlmnav") or detector == "vlm"  # vlmnav's VLM also picks its moves
 
 
 def wmnav_config(preset: str = "f") -> WMNavConfig:
@@ -72,7 +72,7 @@ def build_agent(agent: str, vlm: VLM | None, preset: str = "f", seed: int = 0, d
     if agent == "vlmnav":
         from .baselines import VLMnavAgent, VLMnavConfig
 
-        return VLMnavAgent(VLMnavConfig(), client)
+        return VLMnavAgent(VLMnavConfig(detector=detector), client)
     if agent == "frontier":
         from .baselines import FrontierAgent, FrontierConfig
 
