@@ -350,10 +350,16 @@ def test_full_size_camera_with_default_stride():
         assert _first_occupied_x(m, y, 0.5) == pytest.approx(3.0, abs=0.1)
     for y, x_from in ((-1.2, 1.6), (-0.6, 1.0), (-0.2, 0.9)):  # inside the FoV, beyond the blind zone
         assert all(_state_at(m, x, y) == FREE for x in np.arange(x_from, 2.9, 0.05)), y
-    # Every pixel gives nearly the same map.
+    # Every pixel gives nearly the same map: the default stride (4 at 640 x 480, rays 5 m out
+    # 5 cm apart, as 2 is at 320 x 240) leaves < 2 % of the cells it sees unknown, and makes
+    # no free cell occupied.
+    assert m.config.stride_for(spec) == 4 and m.config.stride_for(CameraSpec(width=320, height=240)) == 2
     m1 = omap()
     m1.integrate(view_of(ROOM, spec, pose), pose)
-    assert np.mean(m.state[m1.state != UNKNOWN] != m1.state[m1.state != UNKNOWN]) < 0.01
+    known = m1.state != UNKNOWN
+    assert np.mean(m.state[known] != m1.state[known]) < 0.02
+    assert not np.any((m1.state == FREE) & (m.state == OCCUPIED))
+    assert np.sum(known & (m.state != UNKNOWN) & (m.state != m1.state)) <= 0.002 * known.sum()
 
 
 def test_panorama_view_offset_and_size_limit():

@@ -40,7 +40,7 @@ import cv2
 import numpy as np
 
 from wmnav_plan.grid import GridFrame, Gridded
-from wmnav_plan.interfaces import CameraView, Pose2D, RobotSpec, wrap_angle
+from wmnav_plan.interfaces import CameraSpec, CameraView, Pose2D, RobotSpec, wrap_angle
 from wmnav_plan.perception.depth import join_neighbours, unproject
 
 log = logging.getLogger(__name__)
@@ -104,11 +104,22 @@ class OccupancyConfig:
     """Width of the explored layer's rays, metres (WMNav)."""
     explored_rays: int = 30
     """Bearings per view for the explored layer."""
-    stride: int = 2
-    """Use every stride-th pixel of the depth image in u and v (2 suits 640 x 480: rays 5 m
-    out are then 2.6 cm apart, about half a cell)."""
+    stride: int = 0
+    """Use every stride-th pixel of the depth image in u and v; 0 (the default): the stride
+    that puts the sampled rays max_range out about `ray_spacing` apart, for the camera at
+    hand (`stride_for`: 2 at 320 x 240, 4 at 640 x 480), so that a view costs the same map
+    work at any image size."""
+    ray_spacing: float = 0.05
+    """With stride 0: the spacing of the sampled rays max_range out, metres (one cell: an
+    obstacle at the range limit is still hit in every cell it covers)."""
     depth_eps: float = 1e-3
     """Tolerance at the depth clip limits, metres."""
+
+    def stride_for(self, spec: CameraSpec) -> int:
+        """The pixel stride used for views of camera `spec` (see `stride`)."""
+        if self.stride >= 1:
+            return self.stride
+        return max(1, round(self.ray_spacing * spec.fx / self.max_range))
 
     @property
     def inflation_radius(self) -> float:
@@ -158,7 +169,7 @@ class OccupancyMap(Gridded):
     def __init__(self, config: OccupancyConfig | None = None) -> None:
         self.config = config or OccupancyConfig()
         cfg = self.config
-        if cfg.resolution <= 0 or cfg.stride < 1 or cfg.explored_rays < 1:
+        if cfg.resolution <= 0 or cfg.stride < 0 or cfg.ray_spacing <= 0 or cfg.max_range <= 0 or cfg.explored_rays < 1:
             raise ValueError(f"invalid OccupancyConfig: {cfg}")
         self._frame: GridFrame | None = None
         self._logodds, self._state = np.zeros((0, 0), np.float32), np.zeros((0, 0), np.int8)
@@ -387,7 +398,8 @@ class OccupancyMap(Gridded):
     def integrate(self, view: CameraView, pose: Pose2D) -> None:
         """Add one depth view taken with the robot at `pose` (world frame)."""
         cfg, res = self.config, self.config.resolution
-        pts = unproject(view, pose, stride=cfg.stride, eps=cfg.depth_eps, keep_near=cfg.mark_near)
+        st = cfg.stride_for(view.spec)
+        pts = unproject(view, pose, stride=st, eps=cfg.depth_eps, keep_near=cfg.mark_near)
         assert pts.world is not None and pts.camera_world is not None
         cam = pts.camera_world
         reach = max(cfg.max_range, cfg.explored_range + cfg.explored_width) + 2 * res
@@ -397,7 +409,6 @@ class OccupancyMap(Gridded):
         r = np.hypot(dx, dy)
         ok = r > 1e-6
         dx, dy, z, r, hit = dx[ok], dy[ok], z[ok], r[ok], pts.hit[ok]
-        st = cfg.stride
         grid = (-(-view.spec.height // st), -(-view.spec.width // st))
         obstacle = hit & (r <= cfg.max_range) & (
             ((z >= cfg.obstacle_min_height) & (z <= cfg.obstacle_max_height))
