@@ -444,3 +444,25 @@ def test_a_contact_is_marked_on_the_map_ahead_and_the_replan_avoids_it():
     rep = ex.execute(PolarAction(2.0, 0.0))
     assert rep.collisions == 1 and not (ex.occupancy.state == 1).any()
     assert np.max(np.abs(rep.planned_paths[1][:, 1])) < 0.05
+
+
+def test_reachable_says_which_goals_the_planner_would_refuse():
+    """A sealed room (walls all round, the robot outside it) on the map: goals inside it are
+    walled off, goals in the robot's open area and off the map (unknown = free, the grid padded
+    to them) are reachable; the same goals as `execute` finds them (no_path without moving)."""
+    from test_occupancy import Scene
+
+    layout = np.zeros((200, 200), dtype=np.int8)
+    layout[120:161, 120] = layout[120:161, 160] = 1  # a 2 x 2 m sealed room at x, y = 1..3 m
+    layout[120, 120:161] = layout[160, 120:161] = 1
+    robot = SeeingRobot(Pose2D(-2.0, -1.0, 0.0), Scene(room=None, boxes=[]))
+    ekf = PoseEKF()
+    ekf.reset(robot.pose, 0.01, 0.01)
+    occ = OccupancyMap.from_layout(layout, (-5.0, -5.0), OccupancyConfig(stride=1))
+    ex = OptimisingExecutor(Driver(robot, ekf), occ)
+    goals = [(2.0, 2.0), (-1.0, 1.0), (7.5, -1.0), (2.0, 3.6)]
+    assert ex.reachable(goals).tolist() == [False, True, True, True]
+    assert ex.reachable(np.zeros((0, 2))).tolist() == []
+    rep = ex.execute(PolarAction(math.hypot(4.0, 3.0), math.atan2(3.0, 4.0)))  # to (2, 2)
+    assert rep.reason == "no_path" and "walled off" in rep.detail
+    assert NaiveExecutor(Driver(robot, ekf)).reachable(goals).tolist() == [True] * 4

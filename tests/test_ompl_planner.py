@@ -433,6 +433,37 @@ def test_start_in_inflation_escapes(rooms: GridMap) -> None:
     assert_collision_free(rooms, r.path, skip_first=esc)
 
 
+def _neck(x0: float = 0.7, y0: float = -1.3):
+    """A 4 x 3 m free grid with a blocked band (an inflated thin wall) across it at y = y0 +
+    1.0 .. 1.2, and the robot standing in the band: the nearest free cell is below it (a 1 m
+    pocket closed on every other side), the open part of the room above it slightly farther."""
+    res = 0.05
+    blocked = np.zeros((60, 80), dtype=bool)
+    blocked[0, :] = blocked[-1, :] = True
+    blocked[:, 0] = blocked[:, -1] = True
+    blocked[20:24, :] = True  # y0 + 1.00 .. 1.20
+    return GridMap(blocked, res, (x0, y0)), (x0 + 2.0, y0 + 1.06)
+
+
+@pytest.mark.parametrize("origin", [(0.7, -1.3), (-3.2, 4.1)])
+def test_a_start_in_collision_escapes_into_the_goals_component(origin) -> None:
+    grid, start = _neck(*origin)
+    x0, y0 = origin
+    assert not grid.is_valid(*start)
+    below = grid.nearest_free_cell(*start)
+    assert grid.to_world(*below)[1] < y0 + 1.0  # the nearest free cell is in the pocket below
+    goal = (x0 + 3.0, y0 + 2.5)  # in the open part above
+    r = OMPLPlanner().plan(grid, start, goal)
+    assert r.status == "start_escaped" and r.success
+    assert r.start_used[1] > y0 + 1.2 and np.allclose(r.path[-1], goal)
+    # a goal in the pocket: the nearest free cell, as before
+    r = OMPLPlanner().plan(grid, start, (x0 + 1.0, y0 + 0.5))
+    assert r.status == "start_escaped" and r.start_used[1] < y0 + 1.0
+    # the goal's component beyond the escape radius: the nearest cell, and the goal walled off
+    r = OMPLPlanner(PlannerConfig(start_escape_radius=0.12)).plan(grid, start, goal)
+    assert r.status == "no_path" and "walled off" in r.detail
+
+
 def test_start_deep_in_obstacle_or_outside_is_invalid(rooms: GridMap) -> None:
     planner = OMPLPlanner(PlannerConfig(start_escape_radius=0.5))
     assert planner.plan(rooms, (2.1, 2.2), GOAL).status == "start_invalid"

@@ -104,9 +104,15 @@ class FakeStack:
         self.stuck = stuck
         self.occupancy = OccupancyMap()
         self.actions: list[PolarAction] = []
+        self.walled: list[tuple[float, float, float]] = []
+        """(x, y, radius) discs the executor cannot plan into (`reachable` is False there)."""
 
     def observe(self) -> Panorama:
         return Panorama(self.views, 0.0)
+
+    def reachable(self, points) -> np.ndarray:
+        pts = np.asarray(points, float).reshape(-1, 2)
+        return np.array([all(math.hypot(x - cx, y - cy) > r for cx, cy, r in self.walled) for x, y in pts], bool)
 
     def execute(self, action: PolarAction) -> ExecutionReport:
         self.actions.append(action)
@@ -203,6 +209,33 @@ def test_turn_around_proposes_on_a_view_facing_away():
     assert rec.direction in (2, 3, 4)  # >= 120 deg from direction 0 (30 deg): 150, 210, 270
     assert stack.actions[-1].r > 0.5 and in_view(stack.actions[-1], ANGLES[rec.direction])
     assert abs((bearing_deg(stack.actions[-1]) - 30 + 180) % 360 - 180) > 60
+
+
+def test_moves_the_executor_cannot_plan_to_are_not_offered():
+    """Half of the chosen view's moves end where the planning grid walls the robot off: only
+    the others are offered (renumbered 1..n); with none left the agent turns around to a view
+    facing away instead of picking an unplannable move again."""
+    vlm = ScriptedVLM(predict=predict([[1, 9, 1, 1, 1, 1]]), explore_action=explore_first, stop=always({"stop": False}))
+    stack = FakeStack()
+    agent = agent_for("d", vlm, stack)
+    rec = agent.step()
+    all_cands = [c for c in rec.candidates if c["number"] >= 1]
+    assert len(all_cands) >= 2
+    ends = [(c["r"] * math.cos(c["theta"]), c["r"] * math.sin(c["theta"])) for c in all_cands]
+    left = [e for e, c in zip(ends, all_cands) if c["theta"] > math.radians(90)]  # CCW of the view's centre
+    assert left and len(left) < len(ends)
+    stack.walled = [(x, y, 0.05) for x, y in left]
+    rec = agent.step()
+    offered = [c for c in rec.candidates if c["number"] >= 1]
+    assert [c["number"] for c in offered] == list(range(1, len(offered) + 1))
+    assert len(offered) == len(ends) - len(left) and all(c["theta"] <= math.radians(90) for c in offered)
+    a = stack.actions[-1]
+    assert stack.reachable([(a.r * math.cos(a.theta), a.r * math.sin(a.theta))])[0]
+    stack.walled = [(x, y, 0.05) for x, y in ends]  # every move of the view walled off
+    rec = agent.step()
+    assert rec.turned_around and rec.direction not in (0, 1, 2)
+    a = stack.actions[-1]
+    assert a.r > 0.5 and stack.reachable([(a.r * math.cos(a.theta), a.r * math.sin(a.theta))])[0]
 
 
 def test_unparsable_explore_reply_is_the_fallback_forward_move():

@@ -134,17 +134,29 @@ class OptimisingExecutor:
         self.plan_grids: list[GridMap] = []
 
     # ------------------------------------------------------------------ public
-    def grid(self, extra: tuple[float, float] | None = None) -> GridMap:
+    def grid(self, extra: tuple[float, float] | None = None, *more: tuple[float, float]) -> GridMap:
         """The planning grid from the occupancy map (inflated obstacles; unknown per config),
-        padded to contain `extra` (world metres) if it lies outside."""
+        padded to contain `extra` (and any `more` points; world metres) where they lie outside."""
         occ = self.occupancy
         blocked = occ.inflated_unknown_edge(self.config.plan_unknown_edge if self.config.unknown_is_free else 0.0)
         if not self.config.unknown_is_free:
             blocked |= occ.state < 0
         origin = occ.origin
-        if extra is not None:
-            blocked, origin = _pad_to(blocked, origin, occ.resolution, extra, fill=not self.config.unknown_is_free)
+        for pt in ((extra,) if extra is not None else ()) + more:
+            blocked, origin = _pad_to(blocked, origin, occ.resolution, pt, fill=not self.config.unknown_is_free)
         return GridMap(blocked, occ.resolution, origin)
+
+    def reachable(self, goals) -> np.ndarray:
+        """bool (N,): for each goal (N, 2) world metres, whether planning to it from the pose
+        estimate gets past the planner's start and goal checks on the planning grid
+        (`OMPLPlanner.reachable`): False where `execute` would end "no_path" or
+        "start_blocked" without moving. All True before the map has a view."""
+        pts = np.asarray(goals, dtype=float).reshape(-1, 2)
+        if len(pts) == 0 or self.occupancy.state.size == 0:
+            return np.ones(len(pts), dtype=bool)
+        p = self.driver.pose
+        grid = self.grid(tuple(pts.min(axis=0)), tuple(pts.max(axis=0)))
+        return self.planner.reachable(grid, (p.x, p.y), pts)
 
     def execute(self, action: PolarAction) -> ExecutionReport:
         t_wall = time.perf_counter()

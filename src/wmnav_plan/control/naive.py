@@ -36,6 +36,10 @@ class NaiveExecutor:
         self.driver = driver
         self.config = config or NaiveConfig()
 
+    def reachable(self, goals) -> np.ndarray:
+        """bool (N,): all True (the naive executor drives without a map or a plan)."""
+        return np.ones(len(np.asarray(goals, dtype=float).reshape(-1, 2)), dtype=bool)
+
     def execute(self, action: PolarAction) -> ExecutionReport:
         t0 = time.perf_counter()
         d, cfg, spec = self.driver, self.config, self.driver.robot.spec

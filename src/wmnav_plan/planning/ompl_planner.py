@@ -10,8 +10,9 @@ Start and goal handling, before OMPL is called:
 - start outside the grid, or farther than ``start_escape_radius`` from any free cell:
   status "start_invalid";
 - start in collision (slightly inside the inflation): the path begins with a straight escape
-  from the start to the nearest free cell centre, ``start_escaped`` is set (a start in a free
-  cell but within res/4 of a blocked one is moved to its cell centre without a flag);
+  from the start to the nearest free cell centre - of the goal's free component, when one is
+  within ``start_escape_radius`` - and ``start_escaped`` is set (a start in a free cell but
+  within res/4 of a blocked one is moved to its cell centre without a flag);
 - goal in collision (or outside the grid), or free but in another free component than the
   start (walled off: behind furniture, across a wall): it snaps to the nearest free cell
   reachable from the (escaped) start, if one lies within ``goal_snap_radius``;
@@ -145,6 +146,18 @@ _SOLVE_LOCK = threading.Lock()
 """One OMPL problem at a time in a process (its RNG seeding is process-global)."""
 
 
+@dataclass
+class _Ends:
+    """The start and goal `OMPLPlanner.plan` plans between, after its checks."""
+
+    start: np.ndarray
+    goal: np.ndarray
+    prefix: list[np.ndarray]
+    """[the original start] when it escaped (the path begins there), else []."""
+    escaped: bool
+    snapped: bool
+
+
 class OMPLPlanner:
     """Plans collision-free polylines on a `GridMap` with OMPL."""
 
@@ -166,44 +179,10 @@ class OMPLPlanner:
             return PlanResult(status, np.zeros((0, 2)), math.inf, 1e3 * (time.perf_counter() - t0),
                               goal_used, detail=detail)
 
-        # --- start
-        prefix: list[np.ndarray] = []
-        escaped = False
-        x0, y0, x1, y1 = grid.bounds
-        if not (x0 <= s[0] < x1 and y0 <= s[1] < y1):
-            return fail("start_invalid", f"start {_xy(s)} is outside the grid {grid.bounds}")
-        if not grid.safe_points(s[None])[0]:
-            cell = grid.nearest_free_cell(*s)
-            if cell is None:
-                return fail("start_invalid", "the grid has no free cell")
-            esc = np.asarray(grid.to_world(*cell))
-            d = float(np.hypot(*(esc - s)))
-            if d > cfg.start_escape_radius:
-                return fail("start_invalid", f"start is {d:.3f} m from the nearest free cell "
-                            f"(escape radius {cfg.start_escape_radius} m)")
-            prefix = [s]
-            escaped = bool(grid.blocked[grid.to_cell(*s)])  # else only nudged off a cell edge
-            s = esc
-        comps = grid.free_components()
-        comp = comps[grid.to_cell(*s)]
-
-        # --- goal
-        snapped = False
-        gi, gj = grid.to_cell(*g)
-        goal_in = grid.in_bounds(gi, gj)
-        walled = goal_in and not grid.blocked[gi, gj] and comps[gi, gj] != comp
-        if walled or not (goal_in and grid.safe_points(g[None])[0]):
-            cell = grid.nearest_free_cell(*g, mask=comps == comp)
-            if cell is None:
-                return fail("no_path", "no free cell is reachable from the start")
-            new_g = np.asarray(grid.to_world(*cell))
-            d = float(np.hypot(*(new_g - g)))
-            if d > cfg.goal_snap_radius:
-                what = f"goal {_xy(g)} is free but walled off from the start; it" if walled else "goal"
-                return fail("no_path", f"{what} is {d:.3f} m from the nearest reachable free cell "
-                            f"(snap radius {cfg.goal_snap_radius} m)")
-            snapped = walled or not (goal_in and not grid.blocked[gi, gj])  # else only nudged off a cell edge
-            g = new_g
+        ends = self._endpoints(grid, s, g)
+        if isinstance(ends, tuple):
+            return fail(*ends)
+        s, g, prefix, escaped, snapped = ends.start, ends.goal, ends.prefix, ends.escaped, ends.snapped
         goal_used = (float(g[0]), float(g[1]))
 
         # --- plan
@@ -230,7 +209,82 @@ class OMPLPlanner:
             goal_snapped=snapped, start_escaped=escaped, detail="; ".join(details),
         )
 
+    def reachable(self, grid: GridMap, start: tuple[float, float], goals) -> np.ndarray:
+        """bool (N,): for each goal (N, 2) world metres, whether `plan` from `start` would get
+        past its start and goal checks (the start escapes, the goal is in the start's free
+        component or snaps into it): the cheap part of planning, without OMPL. A goal that
+        passes may still time out in OMPL; one that fails is "no_path" or "start_invalid"."""
+        s = np.asarray(start, dtype=float)
+        return np.array([not isinstance(self._endpoints(grid, s, np.asarray(g, dtype=float)), tuple)
+                         for g in np.asarray(goals, dtype=float).reshape(-1, 2)], dtype=bool)
+
     # ---------------------------------------------------------------- internal
+    def _endpoints(self, grid: GridMap, s: np.ndarray, g: np.ndarray) -> _Ends | tuple[str, str]:
+        """The start and goal checks of `plan` (module doc): the start and goal to plan
+        between, or (status, detail) of the failure."""
+        cfg = self.config
+        prefix: list[np.ndarray] = []
+        escaped = False
+        x0, y0, x1, y1 = grid.bounds
+        if not (x0 <= s[0] < x1 and y0 <= s[1] < y1):
+            return "start_invalid", f"start {_xy(s)} is outside the grid {grid.bounds}"
+        comps = grid.free_components()
+        if not grid.safe_points(s[None])[0]:
+            cell = grid.nearest_free_cell(*s)
+            if cell is None:
+                return "start_invalid", "the grid has no free cell"
+            cell = self._escape_towards_goal(grid, comps, s, g, cell)
+            esc = np.asarray(grid.to_world(*cell))
+            d = float(np.hypot(*(esc - s)))
+            if d > cfg.start_escape_radius:
+                return "start_invalid", (f"start is {d:.3f} m from the nearest free cell "
+                                         f"(escape radius {cfg.start_escape_radius} m)")
+            prefix = [s]
+            escaped = bool(grid.blocked[grid.to_cell(*s)])  # else only nudged off a cell edge
+            s = esc
+        comp = comps[grid.to_cell(*s)]
+        snapped = False
+        gi, gj = grid.to_cell(*g)
+        goal_in = grid.in_bounds(gi, gj)
+        walled = goal_in and not grid.blocked[gi, gj] and comps[gi, gj] != comp
+        if walled or not (goal_in and grid.safe_points(g[None])[0]):
+            cell = grid.nearest_free_cell(*g, mask=comps == comp)
+            if cell is None:
+                return "no_path", "no free cell is reachable from the start"
+            new_g = np.asarray(grid.to_world(*cell))
+            d = float(np.hypot(*(new_g - g)))
+            if d > cfg.goal_snap_radius:
+                what = f"goal {_xy(g)} is free but walled off from the start; it" if walled else "goal"
+                return "no_path", (f"{what} is {d:.3f} m from the nearest reachable free cell "
+                                   f"(snap radius {cfg.goal_snap_radius} m)")
+            snapped = walled or not (goal_in and not grid.blocked[gi, gj])  # else only nudged off a cell edge
+            g = new_g
+        return _Ends(s, g, prefix, escaped, snapped)
+
+    def _escape_towards_goal(self, grid: GridMap, comps: np.ndarray, s: np.ndarray, g: np.ndarray,
+                             nearest: tuple[int, int]) -> tuple[int, int]:
+        """The free cell a start in collision escapes to: `nearest` (the nearest free cell),
+        unless that lies in another free component than the goal (the goal's cell, or the
+        free cell it would snap to) and a cell of the goal's component is within
+        start_escape_radius: then the nearest of those. A robot standing in the inflation
+        between two components (a narrow gap between furniture) would otherwise escape into
+        the pocket behind it and find every goal walled off, step after step."""
+        cfg = self.config
+        gi, gj = grid.to_cell(*g)
+        if grid.in_bounds(gi, gj) and not grid.blocked[gi, gj]:
+            target = comps[gi, gj]
+        else:
+            snap = grid.nearest_free_cell(*g)
+            if snap is None or math.dist(grid.to_world(*snap), g) > cfg.goal_snap_radius:
+                return nearest
+            target = comps[snap]
+        if comps[nearest] == target:
+            return nearest
+        alt = grid.nearest_free_cell(*s, mask=comps == target)
+        if alt is None or math.dist(grid.to_world(*alt), s) > cfg.start_escape_radius:
+            return nearest
+        return alt
+
     def _solve(self, grid: GridMap, s: np.ndarray, g: np.ndarray) -> np.ndarray | None:
         """Run OMPL between two safe points; simplified vertices (K, 2) or None."""
         cfg = self.config

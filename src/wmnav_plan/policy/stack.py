@@ -12,6 +12,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from wmnav_plan.control.drive import PURE_TURN_R_M, Driver, ExecutionOutcome, ExecutionReport, PolarAction
 from wmnav_plan.control.executor import ExecutorConfig, OptimisingExecutor
 from wmnav_plan.control.naive import NaiveConfig, NaiveExecutor
@@ -109,6 +111,11 @@ class NavStack:
                                   reason=ExecutionOutcome.INTERRUPTED, detail=str(e))
         self.reports.append(rep)
         return rep
+
+    def reachable(self, points) -> np.ndarray:
+        """bool (N,): which world points (N, 2) the executor can plan to from the pose
+        estimate (a move to the others would end "no_path" where it stands)."""
+        return self.executor.reachable(points)
 
     @property
     def collisions(self) -> int:

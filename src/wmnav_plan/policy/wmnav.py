@@ -25,7 +25,10 @@ weighs each frontier group by the path to it and counts it for the heading that 
 by (policy.frontier.frontier_sectors); a goal GoalVLM boxes beyond the depth limit keeps 10
 along its bearing in the CVM (`far_goal_span`); visited paths and dead ends read 0
 (world_model.cvm). Beyond the paper in every preset: exploration moves that would end where
-the robot stood at the start of one of the last `revisit_steps` steps are not offered.
+the robot stood at the start of one of the last `revisit_steps` steps are not offered, nor
+are moves the executor cannot plan to from where the robot stands (NavStack.reachable: the
+planner's start and goal checks on the occupancy map; without them a robot whose map walls
+it into a pocket picks the same unplannable moves step after step, never moving).
 """
 
 from __future__ import annotations
@@ -460,7 +463,7 @@ class WMNavAgent:
         cfg, pose = self.config, self.stack.pose
         cands = self.proposer.propose_exploration(nav, view, pose, explored=self.stack.occupancy,
                                                   steps_since_turnaround=self.since_turnaround if allow_turn else -1)
-        cands = self._not_back(cands, pose)
+        cands = self._reachable(self._not_back(cands, pose), pose)
         rec.candidates = [_cand(c) for c in cands]
         real = [c for c in cands if not c.is_turn_around]
         turn = len(real) < len(cands)
@@ -494,11 +497,27 @@ class WMNavAgent:
             x, y = c.endpoint(pose)
             return any(math.hypot(x - bx, y - by) <= cfg.revisit_radius for bx, by in back)
 
-        real = [c for c in cands if not c.is_turn_around and not returns(c)]
+        keep = [not returns(c) for c in cands if not c.is_turn_around]
+        if not any(keep):
+            return cands
+        return _renumbered(cands, keep)
+
+    def _reachable(self, cands: list, pose) -> list:
+        """`cands` without the moves whose end point the executor cannot plan to
+        (NavStack.reachable), renumbered 1..n; possibly none."""
+        real = [c for c in cands if not c.is_turn_around]
         if not real:
             return cands
-        turn = [c for c in cands if c.is_turn_around]  # number 0, first
-        return turn + [replace(c, number=n) for n, c in enumerate(real, 1)]
+        keep = self.stack.reachable(np.array([c.endpoint(pose) for c in real]))
+        return cands if keep.all() else _renumbered(cands, keep)
+
+
+def _renumbered(cands: list, keep) -> list:
+    """The turn-around candidate (number 0) if any, then the real candidates for which `keep`
+    is True, renumbered 1..n."""
+    turn = [c for c in cands if c.is_turn_around]
+    real = [c for c, k in zip([c for c in cands if not c.is_turn_around], keep) if k]
+    return turn + [replace(c, number=n) for n, c in enumerate(real, 1)]
 
 
 def _cand(c: Candidate) -> dict:
