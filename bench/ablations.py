@@ -3,6 +3,8 @@ VLMnav-style exploration, on two datasets, with one goal detector shared by ever
 
     nice -n 10 python bench/ablations.py --out runs/ablations --workers 2 [--noise-sweep] [--resume]
     nice -n 10 python bench/ablations.py --out /tmp/abl --limit 3 --agents f,frontier --sets generated
+    nice -n 10 python bench/ablations.py --out /tmp/abl --agents f,g,frontier --noise-sweep \
+        --sweep-agents f --noise-rates 0.1       # the sweep for f alone, at 10 % only
 
 Datasets (one episode per house, Habitat format, made with wmnav_sim.episodes; written to
 OUT/datasets/<set>/episodes.json.gz, so `wmnav-plan eval --episodes` can rerun any cell):
@@ -25,7 +27,8 @@ Writes to OUT: results.json (per set and agent: SR, SPL, soft SPL with 95% inter
 causes, steps, VLM calls, collisions, oscillation, false-positive stops; the settings, the
 detector and the commit), ablations.md (a table per set beside the paper's Table 2),
 ablations.png (SR / SPL per agent per set) and, with --noise-sweep, noise.json + noise.png
-(SR per preset against the offline VLM's hallucination rate 0, 0.1, 0.2, 0.3:
+(SR per preset against the offline VLM's hallucination rate 0, 0.1, 0.2, 0.3 - or
+--noise-rates, for the presets of --sweep-agents:
 OfflineVLMConfig.false_detection_prob, per judgement of a view without the goal).
 """
 
@@ -258,11 +261,28 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     for ok, msg in checks:
         if not ok:
             raise BenchError(msg)
-    sweep = [a for a in agents if a in PRESET_KEYS] if args.noise_sweep else []
+    rates = _rates(args.noise_rates)
+    chosen = [a for a in args.sweep_agents.split(",") if a] if args.sweep_agents else \
+        [a for a in agents if a in PRESET_KEYS]
+    bad = [a for a in chosen if a not in PRESET_KEYS or a not in agents]
+    if args.noise_sweep and bad:
+        raise BenchError(f"--sweep-agents must be WMNav presets (a-g) in --agents, got {', '.join(bad)}")
+    sweep = [a for a in agents if a in PRESET_KEYS and a in chosen] if args.noise_sweep else []
     if args.noise_sweep and not sweep:
         raise BenchError("--noise-sweep needs a WMNav preset (a-g) in --agents")
     return {"agents": list(dict.fromkeys(agents)), "sets": list(dict.fromkeys(sets)), "width": width,
-            "height": height, "sweep": sweep, "noise_rates": list(NOISE_RATES) if sweep else [0.0]}
+            "height": height, "sweep": sweep, "noise_rates": [0.0] + rates if sweep else [0.0]}
+
+
+def _rates(text: str) -> list[float]:
+    """--noise-rates: a comma list of hallucination rates in (0, 1], sorted, no repeats."""
+    try:
+        rates = sorted({float(t) for t in text.split(",") if t.strip()})
+    except ValueError:
+        raise BenchError(f"--noise-rates must be a comma list of numbers, got {text!r}") from None
+    if not rates or not all(0.0 < r <= 1.0 for r in rates):
+        raise BenchError(f"--noise-rates must be rates in (0, 1], got {text!r}")
+    return rates
 
 
 def make_cells(args: argparse.Namespace, s: dict[str, Any]) -> tuple[list[Cell], dict[str, list]]:
@@ -600,7 +620,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sim", default="realistic", help="simulator preset (default realistic)")
     ap.add_argument("--executor", default="optimising", help="optimising (default) or naive")
     ap.add_argument("--noise-sweep", action="store_true",
-                    help=f"also run the presets at hallucination rates {', '.join(f'{r:g}' for r in NOISE_RATES[1:])}")
+                    help="also run the presets at the hallucination rates of --noise-rates")
+    ap.add_argument("--noise-rates", default=",".join(f"{r:g}" for r in NOISE_RATES[1:]),
+                    help=f"comma list of the sweep's rates (default {','.join(f'{r:g}' for r in NOISE_RATES[1:])})")
+    ap.add_argument("--sweep-agents", default="",
+                    help="comma list of the presets swept (default: every preset in --agents)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out, skipping finished episodes")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

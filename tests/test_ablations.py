@@ -162,11 +162,28 @@ def test_orderings_are_checked_on_point_estimates(abl, tmp_path):
 
 def test_bad_arguments_exit_2(abl, tmp_path, capsys):
     for argv in (["--agents", "f,zz"], ["--sets", "hm3d"], ["--detector", "oracle"], ["--size", "big"],
-                 ["--agents", "frontier", "--noise-sweep"], ["--limit", "-1"]):
+                 ["--agents", "frontier", "--noise-sweep"], ["--limit", "-1"],
+                 ["--agents", "f", "--noise-sweep", "--noise-rates", "0.1,x"],
+                 ["--agents", "f", "--noise-sweep", "--noise-rates", "0,0.1"],
+                 ["--agents", "f,frontier", "--noise-sweep", "--sweep-agents", "frontier"],
+                 ["--agents", "f", "--noise-sweep", "--sweep-agents", "g"]):
         assert abl.main(["--out", str(tmp_path / "o")] + argv) == 2, argv
         err = capsys.readouterr().err
         assert err.startswith("ablations: ") and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_sweep_takes_its_rates_and_presets(abl, tmp_path):
+    ap = abl.argparse.Namespace(out=tmp_path, agents="f,g,frontier", sets="procthor", limit=2, generated=3, seed=0,
+                                workers=1, size="320x240", steps=5, detector="vlm", sim="realistic",
+                                executor="optimising", noise_sweep=True, noise_rates="0.2,0.1,0.2", sweep_agents="f",
+                                resume=False)
+    s = abl.resolve(ap)
+    assert s["sweep"] == ["f"] and s["noise_rates"] == [0.0, 0.1, 0.2]
+    s = abl.resolve(abl.argparse.Namespace(**{**vars(ap), "sweep_agents": "", "noise_rates": "0.3"}))
+    assert s["sweep"] == ["f", "g"] and s["noise_rates"] == [0.0, 0.3]
+    s = abl.resolve(abl.argparse.Namespace(**{**vars(ap), "noise_sweep": False}))
+    assert s["sweep"] == [] and s["noise_rates"] == [0.0]
 
 
 def test_eval_cli_checks_detector_and_hallucination(tmp_path, capsys):
