@@ -254,3 +254,26 @@ def test_the_sight_band_never_fails_at_the_robot_beside_a_wall():
     mem.add((2.7, y), 0, seen_from=(2.0, y))
     assert GoalMemoryConfig().sight_halfwidth <= OccupancyConfig().inflation_radius
     assert in_success_region(mem, Pose2D(2.0, y, 0.0), occ)
+
+
+def test_a_target_is_not_in_sight_from_behind_where_it_was_seen_from():
+    """A TV on a wall, its point on the wall (y = 0.3 below the wall line), seen from the south:
+    from 0.5 m north of it (the next room, through the wall, which the line of sight's last
+    los_clearance metres do not check) it is not in the success region; from the south, or from
+    the side within 90 degrees of the sighting, it is."""
+    state = np.zeros((120, 120), np.int8)
+    state[66, :] = 1  # a wall along y = -0.7 + 3.3 .. 3.35
+    occ = OccupancyMap.from_layout(state, (0.0, -0.7))
+    tv = (3.0, 2.6)  # on the wall's south face
+    mem = GoalMemory()
+    mem.add(tv, 0, seen_from=(3.2, 1.9))  # from 0.73 m: close
+    assert in_success_region(mem, Pose2D(3.1, 2.0, 1.6), occ)
+    assert in_success_region(mem, Pose2D(2.45, 2.15, 0.7), occ)  # 66 degrees off the sighting
+    behind = Pose2D(3.2, 3.05, -1.6)  # 0.5 m from the point, on the wall's far side
+    assert math.hypot(behind.x - tv[0], behind.y - tv[1]) < mem.config.stop_distance
+    assert not target_in_sight(mem, occ, behind.x, behind.y)
+    assert not in_success_region(mem, behind, occ)
+    unknown = GoalMemory()  # sightings without a robot position: no side known, no side rule
+    unknown.add(tv, 0)
+    assert target_in_sight(unknown, OccupancyMap.from_layout(np.zeros((120, 120), np.int8), (0.0, -0.7)),
+                           behind.x, behind.y)

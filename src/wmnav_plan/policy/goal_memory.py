@@ -112,6 +112,8 @@ class GoalCluster:
     blind_range: float = 0.0
     """Within this range the object is out of the camera's view (above the image's top edge:
     CameraSpec.out_of_view_below of its lower edge's height), metres; 0 when unknown or low."""
+    seen_from: list[tuple[float, float]] = field(default_factory=list)
+    """Where the robot stood at each sighting that said so (world x, y), metres."""
 
     @property
     def best_range(self) -> float:
@@ -162,6 +164,8 @@ class GoalMemory:
             self.clusters.append(best)
         best.points.append((x, y))
         best.weights.append(weight)
+        if seen_from is not None:
+            best.seen_from.append((float(seen_from[0]), float(seen_from[1])))
         best.last_step = step
         best.blind_range = max(best.blind_range, float(blind_range))
         return best
@@ -325,14 +329,19 @@ def line_of_sight(blocked, x0: float, y0: float, x1: float, y1: float, clearance
 
 
 def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float) -> bool:
-    """The target is in sight from world (x, y): `line_of_sight` over low furniture
-    (sight_height) on the segment to the target's point and on its parallels
-    sight_halfwidth either side. False without a target."""
+    """The target is in sight from world (x, y): (x, y) lies on a side of the target's point
+    it was seen from (less than 90 degrees off the direction to one of its sightings' robot
+    positions: the line of sight's last los_clearance metres are not checked, and a flat
+    object on a wall, its point on the wall, would otherwise count as seen through the wall
+    from behind), and `line_of_sight` over low furniture (sight_height) holds on the segment
+    to the point and on its parallels sight_halfwidth either side. False without a target."""
     t = memory.target
     if t is None:
         return False
     cfg = memory.config
     gx, gy = t.point
+    if t.seen_from and not any((x - gx) * (sx - gx) + (y - gy) * (sy - gy) > 0.0 for sx, sy in t.seen_from):
+        return False  # behind it: a TV on a wall seen from the next room, through the wall
     blocked = blocked_on(occupancy, cfg.sight_height)
     d = math.hypot(gx - x, gy - y)
     nx, ny = ((y - gy) / d, (gx - x) / d) if d > 1e-9 else (0.0, 0.0)
