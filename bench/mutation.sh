@@ -15,6 +15,10 @@
 #   bench/mutation.sh policy_frontier policy_goal_memory policy_proposer policy_detect
 #                                                                  # the other policy files that decide
 #                                                                  #  (~350-440 mutants each, 2-5 min)
+#   bench/mutation.sh policy_baselines policy_trajectory_map policy_markers policy_stack policy_runner
+#   bench/mutation.sh policy_presets policy_records   # the rest of policy/ (each well under 100 mutants
+#                                                     #  but baselines, ~180 and trajectory_map)
+#   bench/mutation.sh --only '*x_reachable_end__*' policy_goal_memory   # one function of a module
 #   bench/mutation.sh --jobs 1 --only '*MPCControllerǁstep__*' mpc  # only the mutants of matching names
 #                                                                  #  (mutmut's names, fnmatch globs; repeatable:
 #                                                                  #  a part of a big module, or its survivors)
@@ -51,6 +55,13 @@ declare -A MOD=(
   [policy_goal_memory]="src/wmnav_plan/policy/goal_memory.py|tests/test_goal_memory.py tests/test_wmnav_agent.py tests/test_wmnav_steps.py"
   [policy_proposer]="src/wmnav_plan/policy/proposer.py|tests/test_proposer.py tests/test_wmnav_agent.py tests/test_wmnav_steps.py"
   [policy_detect]="src/wmnav_plan/policy/detect.py|tests/test_detect.py tests/test_wmnav_agent.py tests/test_wmnav_steps.py"
+  [policy_baselines]="src/wmnav_plan/policy/baselines.py|tests/test_baselines.py"
+  [policy_trajectory_map]="src/wmnav_plan/policy/trajectory_map.py|tests/test_trajectory_map.py tests/test_wmnav_steps.py"
+  [policy_markers]="src/wmnav_plan/policy/markers.py|tests/test_proposer.py tests/test_wmnav_agent.py tests/test_wmnav_steps.py tests/test_baselines.py"
+  [policy_stack]="src/wmnav_plan/policy/stack.py|tests/test_stack_runner.py"
+  [policy_runner]="src/wmnav_plan/policy/runner.py|tests/test_stack_runner.py"
+  [policy_presets]="src/wmnav_plan/policy/presets.py|tests/test_wmnav_agent.py tests/test_wmnav_steps.py tests/test_baselines.py"
+  [policy_records]="src/wmnav_plan/policy/records.py|tests/test_outcomes.py tests/test_wmnav_agent.py tests/test_wmnav_steps.py tests/test_baselines.py"
   [mpc]="src/wmnav_plan/control/mpc.py|tests/test_mpc.py"
   [executor]="src/wmnav_plan/control/executor.py|tests/test_executor.py"
 )
@@ -61,7 +72,7 @@ while [[ $# -gt 0 ]]; do
     --jobs) JOBS="$2"; shift 2 ;;
     --only) ONLY+=("$2"); shift 2 ;;
     --list) for k in "${!MOD[@]}"; do echo "$k: ${MOD[$k]}"; done | sort; exit 0 ;;
-    -h|--help) sed -n '2,23p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,27p' "$0"; exit 0 ;;
     -*) echo "mutation.sh: unknown option $1" >&2; exit 2 ;;
     *) break ;;
   esac

@@ -1,0 +1,261 @@
+"""The robot-side stack (policy.stack) and the episode loop (policy.runner) on fakes: how the
+stack is built (EKF start, executor choice), what observe and execute do (pure turns, the
+executor, interrupted motions), and how run_episode steps, stops, records and survives an
+agent's error. No simulator, no solver."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from test_executor import KinematicRobot
+from test_navigability import make_view
+
+from wmnav_plan.control.drive import PURE_TURN_R_M, Driver, ExecutionOutcome, ExecutionReport, PolarAction
+from wmnav_plan.control.executor import OptimisingExecutor
+from wmnav_plan.control.naive import NaiveExecutor
+from wmnav_plan.interfaces import (
+    CameraSpec, Odometry, Panorama, Pose2D, PoseFix, RobotInterrupted, StepResult,
+)
+from wmnav_plan.perception.occupancy import FREE, OCCUPIED
+from wmnav_plan.policy.records import StepRecord
+from wmnav_plan.policy.runner import EpisodeTrace, run_episode
+from wmnav_plan.policy.stack import StackConfig
+from wmnav_plan.vlm.records import VLMCall
+
+SPEC = CameraSpec(width=160, height=120)
+
+
+def first_step(fix: Pose2D | None, std_xy: float = 0.02, std_yaw: float = 0.01) -> StepResult:
+    """The StepResult a robot's reset gives: a pose fix at `fix`, or none."""
+    return StepResult(0.0, Odometry(0.0, (0.0, 0.0, 0.0), 0.0, 0.0),
+                      None if fix is None else PoseFix(fix, std_xy, std_yaw), 0)
+
+
+class PanoramaRobot(KinematicRobot):
+    """The kinematic robot with a fixed panorama: open floor, a wall 2 m ahead."""
+
+    def capture_panorama(self) -> Panorama:
+        views = tuple(make_view(SPEC, math.radians(h), boxes=((2.0, -3.0, 2.3, 3.0, 2.0),) if h == 0 else ())
+                      for h in (0, 60, 120, 180, 240, 300))
+        return Panorama(views, self.t)
+
+
+class InterruptingRobot(KinematicRobot):
+    """Raises RobotInterrupted on its first step."""
+
+    def step(self, cmd):
+        raise RobotInterrupted("link dropped")
+
+
+class RecordingExecutor:
+    """An executor that records its actions and reports a reached goal (replaces the
+    optimising executor: no planning, no solves)."""
+
+    name = "recording"
+
+    def __init__(self, driver, occupancy, config) -> None:
+        self.driver, self.occupancy, self.config = driver, occupancy, config
+        self.actions: list[PolarAction] = []
+
+    def execute(self, action: PolarAction) -> ExecutionReport:
+        self.actions.append(action)
+        return ExecutionReport(self.name, action, action.goal_from(self.driver.pose), reached=True,
+                               reason=ExecutionOutcome.REACHED, collisions=2)
+
+
+# -- StackConfig.build ---------------------------------------------------------------------
+def test_an_unknown_executor_is_refused():
+    with pytest.raises(ValueError, match="executor"):
+        StackConfig(executor="teleport")
+
+
+def test_the_ekf_starts_from_the_resets_pose_fix_before_a_start_guess():
+    robot = KinematicRobot(Pose2D(1.0, 2.0, 0.5))
+    stack = StackConfig().build(robot, first_step(Pose2D(1.0, 2.0, 0.5), std_xy=0.3), start_guess=Pose2D(-4.0, 0.0, 0.0),
+                                optimising_cls=RecordingExecutor)
+    assert (stack.pose.x, stack.pose.y, stack.pose.yaw) == pytest.approx((1.0, 2.0, 0.5))
+    assert stack.ekf.covariance[0, 0] == pytest.approx(0.3 ** 2)  # the fix's own std
+
+
+def test_without_a_fix_the_ekf_starts_from_the_start_guess_with_the_configured_std():
+    cfg = StackConfig(initial_std_xy=0.2, initial_std_yaw=0.1)
+    stack = cfg.build(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), first_step(None), start_guess=Pose2D(-4.0, 3.0, 1.0),
+                      optimising_cls=RecordingExecutor)
+    assert (stack.pose.x, stack.pose.y, stack.pose.yaw) == pytest.approx((-4.0, 3.0, 1.0))
+    assert np.diag(stack.ekf.covariance) == pytest.approx([0.2 ** 2, 0.2 ** 2, 0.1 ** 2])
+
+
+def test_without_a_fix_or_a_start_guess_there_is_no_stack():
+    with pytest.raises(ValueError, match="no pose fix"):
+        StackConfig().build(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), first_step(None))
+
+
+def test_the_configured_executor_and_driver_are_built():
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
+    ticks = []
+
+    class MyDriver(Driver):
+        pass
+
+    opt = StackConfig().build(robot, first_step(Pose2D(0.0, 0.0, 0.0)), on_tick=ticks.append, driver_cls=MyDriver,
+                              optimising_cls=RecordingExecutor)
+    assert type(opt.executor) is RecordingExecutor and type(opt.driver) is MyDriver
+    assert opt.executor.driver is opt.driver and opt.executor.occupancy is opt.occupancy
+    assert opt.driver.ekf is opt.ekf and opt.driver.robot is robot and opt.driver.on_tick == ticks.append
+    naive = StackConfig(executor="naive").build(robot, first_step(Pose2D(0.0, 0.0, 0.0)), optimising_cls=RecordingExecutor)
+    assert type(naive.executor) is NaiveExecutor and naive.executor.driver is naive.driver
+    default = StackConfig().build(robot, first_step(Pose2D(0.0, 0.0, 0.0)))
+    assert type(default.executor) is OptimisingExecutor and type(default.driver) is Driver
+
+
+# -- NavStack ----------------------------------------------------------------------------------
+def test_observe_maps_every_view_at_the_ekf_pose_and_reports_the_panorama():
+    """The robot stands at the origin but the EKF believes (5, 0): the wall 2 m ahead goes on
+    the map at x = 7, where the estimate puts it."""
+    robot = PanoramaRobot(Pose2D(0.0, 0.0, 0.0))
+    stack = StackConfig().build(robot, first_step(None), start_guess=Pose2D(5.0, 0.0, 0.0),
+                                optimising_cls=RecordingExecutor)
+    seen = []
+    stack.on_observe = seen.append
+    pano = stack.observe()
+    assert seen == [pano] and len(pano.views) == 6
+    occ = stack.occupancy
+    assert occ.state[occ.to_cell(7.02, 0.0)] == OCCUPIED
+    assert occ.state[occ.to_cell(6.0, 0.0)] == FREE
+    for x, y in ((5.0, 1.5), (5.0, -1.5), (3.5, 0.0)):  # the views at 120, 240 and 180 deg too
+        assert occ.state[occ.to_cell(x, y)] == FREE, (x, y)
+    assert occ.state[occ.to_cell(2.02, 0.0)] != OCCUPIED  # where the true pose would put the wall
+
+
+def test_a_short_action_is_a_turn_in_place_and_a_longer_one_goes_to_the_executor():
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
+    stack = StackConfig().build(robot, first_step(Pose2D(0.0, 0.0, 0.0)), optimising_cls=RecordingExecutor)
+    turn = stack.execute(PolarAction(PURE_TURN_R_M - 0.01, math.pi / 2))
+    assert turn.executor == "turn" and turn.reached and turn.reason == ExecutionOutcome.REACHED
+    assert turn.goal == (0.0, 0.0) and turn.action.theta == math.pi / 2
+    assert robot.pose.yaw == pytest.approx(math.pi / 2, abs=0.05)
+    assert math.hypot(robot.pose.x, robot.pose.y) < 0.01  # turned, did not drive
+    assert abs(turn.commands[-1][0]) < 1e-9 and abs(robot.pose.yaw - stack.pose.yaw) < 0.05
+    assert stack.executor.actions == []
+    move = stack.execute(PolarAction(PURE_TURN_R_M, 0.3))
+    assert stack.executor.actions == [PolarAction(PURE_TURN_R_M, 0.3)] and move.executor == "recording"
+    assert stack.reports == [turn, move]
+    assert stack.collisions == 2  # the executor's report counts, the turn had none
+
+
+def test_a_turn_that_does_not_get_there_is_a_timeout_or_a_collision():
+    frozen = KinematicRobot(Pose2D(0.0, 0.0, 0.0), frozen=True)
+    stack = StackConfig().build(frozen, first_step(Pose2D(0.0, 0.0, 0.0)), optimising_cls=RecordingExecutor)
+    rep = stack.execute(PolarAction(0.0, 1.0))
+    assert not rep.reached and rep.reason == ExecutionOutcome.TIMEOUT and rep.collisions == 0
+
+    class BumpingRobot(KinematicRobot):
+        def step(self, cmd):
+            res = super().step(cmd)
+            return StepResult(res.time, res.odometry, res.pose_fix, 1 if cmd.omega else 0)
+
+    stack = StackConfig().build(BumpingRobot(Pose2D(0.0, 0.0, 0.0)), first_step(Pose2D(0.0, 0.0, 0.0)),
+                                optimising_cls=RecordingExecutor)
+    rep = stack.execute(PolarAction(0.0, 1.0))
+    assert not rep.reached and rep.reason == ExecutionOutcome.COLLISION and rep.collisions >= 1
+    assert stack.collisions == rep.collisions
+
+
+def test_a_turn_ends_stopped():
+    """The turn's report ends with the stop's zero commands (the robot is not left spinning)."""
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
+    stack = StackConfig().build(robot, first_step(Pose2D(0.0, 0.0, 0.0)), optimising_cls=RecordingExecutor)
+    rep = stack.execute(PolarAction(0.0, -1.0))
+    assert rep.reached and rep.commands[-1] == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("r", [0.0, 1.0])
+def test_an_interrupted_motion_ends_with_its_reason_and_is_kept(r):
+    robot = InterruptingRobot(Pose2D(1.0, 1.0, math.pi / 2))
+    stack = StackConfig(executor="naive").build(robot, first_step(Pose2D(1.0, 1.0, math.pi / 2)))
+    rep = stack.execute(PolarAction(r, 0.0))
+    assert rep.reason == ExecutionOutcome.INTERRUPTED and not rep.reached and rep.detail == "link dropped"
+    assert rep.executor == ("turn" if r == 0.0 else "naive")
+    assert rep.goal == pytest.approx((1.0, 1.0 + r))  # a move's goal is where it was going
+    assert stack.reports == [rep]
+
+
+# -- run_episode -------------------------------------------------------------------------------
+class ScriptedAgent:
+    """An agent whose k-th step returns a record (stop at `stop_at`) or raises at `fail_at`."""
+
+    name = "scripted"
+
+    def __init__(self, stop_at: int | None = None, fail_at: int | None = None, calls=()) -> None:
+        self.stop_at, self.fail_at, self.calls = stop_at, fail_at, list(calls)
+        self.resets: list[tuple[str, object]] = []
+        self.k = 0
+
+    def reset(self, goal_category, stack) -> None:
+        self.resets.append((goal_category, stack))
+        self.k = 0
+
+    def step(self) -> StepRecord:
+        k, self.k = self.k, self.k + 1
+        if k == self.fail_at:
+            raise KeyError("no such marker")
+        rec = StepRecord(k, vlm_calls=list(self.calls))
+        rec.stop = k == self.stop_at
+        return rec
+
+
+def test_an_episode_resets_the_agent_and_ends_at_its_stop():
+    agent, stack, seen = ScriptedAgent(stop_at=2), object(), []
+    trace = run_episode(agent, stack, "bed", max_steps=10, on_step=seen.append)
+    assert agent.resets == [("bed", stack)]
+    assert [r.step for r in trace.records] == [0, 1, 2] and trace.steps == 3
+    assert trace.stopped and trace.error == "" and seen == trace.records
+
+
+def test_an_episode_without_a_stop_ends_at_the_step_budget():
+    agent = ScriptedAgent()
+    trace = run_episode(agent, object(), "bed", max_steps=4)
+    assert trace.steps == 4 and agent.k == 4 and not trace.stopped and trace.error == ""
+
+
+def test_a_stop_at_the_last_allowed_step_counts():
+    trace = run_episode(ScriptedAgent(stop_at=3), object(), "bed", max_steps=4)
+    assert trace.steps == 4 and trace.stopped
+
+
+def test_an_agent_error_ends_the_episode_and_keeps_the_steps_before_it():
+    agent, seen = ScriptedAgent(fail_at=2), []
+    trace = run_episode(agent, object(), "bed", max_steps=10, on_step=seen.append)
+    assert [r.step for r in trace.records] == [0, 1] and seen == trace.records
+    assert trace.error == "step 2: KeyError: 'no such marker'" and not trace.stopped
+    assert agent.k == 3  # nothing after the failed step
+
+
+def test_ground_truth_goes_into_the_records_only():
+    """truth() is read at the start of every step (before the agent moves); the agent is
+    never given it."""
+    poses = iter([Pose2D(0.0, 0.0, 0.0), Pose2D(1.0, 2.0, 0.5), Pose2D(3.0, 4.0, -1.0)])
+    trace = run_episode(ScriptedAgent(stop_at=2), object(), "bed", max_steps=5, truth=lambda: next(poses))
+    assert [r.pose_true for r in trace.records] == [(0.0, 0.0, 0.0), (1.0, 2.0, 0.5), (3.0, 4.0, -1.0)]
+    assert run_episode(ScriptedAgent(stop_at=0), object(), "bed").records[0].pose_true is None
+
+
+def test_the_trace_counts_calls_failures_and_tokens_over_all_steps():
+    calls = [VLMCall("predict", "p", "r", "strict", 100, 10), VLMCall("plan", "p", "", "error", 7, 0),
+             VLMCall("explore_action", "p", "x", "fallback", 50, 5), VLMCall("goal", "p", "1", "tolerant", 1, 2)]
+    trace = run_episode(ScriptedAgent(stop_at=2, calls=calls), object(), "bed", max_steps=10)
+    assert trace.vlm_calls == 3 * 4
+    assert trace.parse_failures == 3 * 2  # "fallback" and "error", not "tolerant"
+    assert trace.tokens == (3 * 158, 3 * 17)
+    assert EpisodeTrace().tokens == (0, 0) and EpisodeTrace().steps == 0
+
+
+def test_the_episodes_wall_time_is_its_own_duration():
+    import time
+
+    t0 = time.perf_counter()
+    trace = run_episode(ScriptedAgent(stop_at=1), object(), "bed")
+    outer = time.perf_counter() - t0
+    assert 0.0 < trace.wall_s <= outer
