@@ -68,6 +68,40 @@ def test_build_agent_gives_each_baseline_its_detector_and_seed():
         build_agent("random", vlm, detector="oracle")
 
 
+def test_which_agents_call_a_vlm():
+    from wmnav_plan.policy.presets import needs_vlm
+
+    for agent in ("wmnav", "vlmnav"):
+        assert needs_vlm(agent, "vlm") and needs_vlm(agent, "semantic")
+    for agent in ("frontier", "random"):
+        assert needs_vlm(agent, "vlm") and not needs_vlm(agent, "semantic")
+    assert needs_vlm("frontier") and not needs_vlm("unknown", "semantic")
+
+
+def test_an_unknown_preset_names_the_known_ones():
+    from wmnav_plan.policy.presets import wmnav_config
+
+    with pytest.raises(ValueError, match="unknown preset 'z'; known: a, b, c, d, e, f, g"):
+        wmnav_config("z")
+    assert wmnav_config() == wmnav_config("f")
+
+
+def test_build_agent_gives_wmnav_its_preset_or_config_with_the_detector():
+    from dataclasses import replace
+
+    from wmnav_plan.policy.presets import WMNAV_PRESETS, wmnav_config
+    from wmnav_plan.policy.wmnav import WMNavAgent
+
+    vlm = ScriptedVLM()
+    a = build_agent("wmnav", vlm, preset="b", detector="semantic")
+    assert type(a) is WMNavAgent and a.config == replace(WMNAV_PRESETS["b"], detector="semantic") and a.vlm.backend is vlm
+    assert build_agent("wmnav", vlm).config == WMNAV_PRESETS["f"]
+    own = replace(wmnav_config("d"), frontier_weight=0.3)
+    assert build_agent("wmnav", vlm, preset="a", wmnav=own).config == own  # the config wins over the preset
+    with pytest.raises(ValueError, match="wmnav agent with the semantic detector needs a VLM"):
+        build_agent("wmnav", None, detector="semantic")
+
+
 # -- the random agent ------------------------------------------------------------------------
 def test_random_moves_to_a_candidate_of_the_view_it_picks_and_records_it():
     stack = FakeStack(pose=Pose2D(1.0, 2.0, 0.5))
