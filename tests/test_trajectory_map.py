@@ -14,8 +14,8 @@ from wmnav_plan.interfaces import Pose2D, VLMImage, VLMRequest
 from wmnav_plan.vocabulary import PANORAMA_ANGLES
 from wmnav_plan.perception.occupancy import OccupancyMap
 from wmnav_plan.policy.trajectory_map import (
-    CAPTION, FREE_RGB, OCCUPIED_RGB, PATH_RGB, ROBOT_RGB, UNKNOWN_RGB, TrajectoryMapConfig,
-    render_trajectory_map, trajectory_map_image,
+    CAPTION, EXPLORED_RGB, FREE_RGB, OCCUPIED_RGB, PATH_RGB, ROBOT_RGB, UNKNOWN_RGB, TrajectoryMapConfig,
+    render_trajectory_map, trajectory_map_image, world_to_pixel,
 )
 from wmnav_plan.vlm.offline import OfflineVLM
 from wmnav_plan.vlm.offline_memory import MemoryMapConfig, adjust_direction, read_map
@@ -180,3 +180,176 @@ def test_offline_predict_scores_the_way_back_lower(came_from):
     empty = trajectory_map_image(house(), pose, [], ())
     assert _predict(vlm, [mos, empty]) == _predict(vlm, [mos])
     assert _predict(vlm, [mos, image(kitchen())]) == _predict(vlm, [mos])
+
+
+# -- the picture's parts, one by one -----------------------------------------------------------
+def _is(img: np.ndarray, rgb) -> np.ndarray:
+    return np.all(img == np.array(rgb, np.uint8), axis=-1)
+
+
+def _dark(img: np.ndarray) -> np.ndarray:
+    return np.all(img < 80, axis=-1)
+
+
+def test_the_config_refuses_tiny_pictures_and_empty_spans():
+    for bad in (dict(size_px=63), dict(span_m=0.0), dict(span_m=-1.0)):
+        with pytest.raises(ValueError, match="size_px >= 64 and span_m > 0"):
+            TrajectoryMapConfig(**bad)
+    assert TrajectoryMapConfig(size_px=64, span_m=0.5).metres_per_px == pytest.approx(0.5 / 64)
+
+
+def test_the_map_is_placed_to_the_cell_off_the_origin_and_turned():
+    """A map whose origin is not (0, 0), a turned robot: the free/occupied edge of a wall at
+    world x = 7.0 (cells from 7.0 on) shows where world_to_pixel puts it, to a pixel; the
+    explored floor is pale green; off the map is unknown."""
+    st = np.zeros((200, 200), np.int8)  # 5 cm cells from (-3, -4): x -3..7, y -4..6
+    st[:, 180:] = 1  # x >= 6.0
+    st[:, :20] = -1  # x < -2.0 unknown
+    occ = OccupancyMap.from_layout(st, (-3.0, -4.0))
+    occ.explored[100:120, 100:120] = True  # x 2.0-3.0, y 1.0-2.0
+    pose = Pose2D(4.5, 1.0, 0.7)
+    cfg = TrajectoryMapConfig(legend=False)
+    img = render_trajectory_map(occ, pose, [], (), cfg)
+    fwd = np.array([math.cos(pose.yaw), math.sin(pose.yaw)])
+    for y in (0.0, 1.0, 2.0):
+        for x, rgb in ((5.97, FREE_RGB), (6.03, OCCUPIED_RGB), (-1.97, FREE_RGB), (-2.03, UNKNOWN_RGB)):
+            if abs(np.dot([x - pose.x, y - pose.y], fwd)) < 1.5:  # away from the rays and labels
+                (u, v), = world_to_pixel(np.array([[x, y]]), pose, cfg)
+                assert pixel(img, u, v) == rgb, (x, y)
+    (u, v), = world_to_pixel(np.array([[2.5, 1.5]]), pose, cfg)
+    assert pixel(img, u, v) == EXPLORED_RGB
+    far = render_trajectory_map(occ, Pose2D(12.0, 8.0, 0.7), [], (), cfg)
+    assert pixel(far, cfg.size_px - 20, 20) == UNKNOWN_RGB  # nothing of the map up there: unknown
+
+
+def test_the_robot_arrow_has_its_centroid_at_the_centre():
+    cfg = TrajectoryMapConfig()
+    img = render_trajectory_map(house(), Pose2D(10.0, 10.0, 0.0), [], (), cfg)
+    c = (cfg.size_px - 1) / 2
+    blue = _is(img, ROBOT_RGB)
+    blue[int(c) + 40:] = blue[:int(c) - 40] = False
+    vv, uu = np.nonzero(blue)
+    assert abs(uu.mean() - c) < 0.5 and abs(vv.mean() - c) < 0.8
+
+
+def test_each_direction_label_says_its_own_angle():
+    """The labels' white boxes: a two-digit angle's box is narrower than a three-digit one's,
+    so 90 (left) is narrower than 270 (right), 30 (ahead left) than 330 (ahead right)."""
+    cfg = TrajectoryMapConfig()
+    img = render_trajectory_map(house(), Pose2D(10.0, 10.0, 0.0), [], (), cfg)
+    n, c = cfg.size_px, (cfg.size_px - 1) / 2
+    r = cfg.label_radius_frac * n
+
+    def box_width(angle):
+        a = math.radians(angle)
+        u, v = c - r * math.sin(a), c - r * math.cos(a)
+        row = _is(img, (255, 255, 255))[int(round(v)), int(u) - 30:int(u) + 31]
+        return int(row.sum())
+
+    assert box_width(90) < box_width(270) and box_width(30) < box_width(330)  # not mirrored left-right
+    assert box_width(30) < box_width(150) and box_width(90) < box_width(210)  # nor front-back
+
+
+def test_the_dashed_rays_run_from_ray_inner_m_along_each_direction():
+    cfg = TrajectoryMapConfig(legend=False)
+    img = render_trajectory_map(OccupancyMap(), Pose2D(0.0, 0.0, 0.0), [], (), cfg)  # all unknown
+    n, c, m = cfg.size_px, (cfg.size_px - 1) / 2, cfg.metres_per_px
+    r_in, r_out = cfg.ray_inner_m / m, cfg.label_radius_frac * n - 10
+    lum = img[..., 0].astype(int)
+
+    def ink(angle, rr):  # the darkest of the 2 x 2 pixels around the point: RAY_RGB, not unknown
+        a = math.radians(angle)
+        v, u = int(math.floor(c - rr * math.cos(a))), int(math.floor(c - rr * math.sin(a)))
+        return lum[v:v + 2, u:u + 2].min() <= 120
+
+    for angle in list(ANGLES) + [0, 60, 120, 180, 240, 300]:
+        along = [ink(angle, rr) for rr in np.arange(r_in + 1, r_out - 1, 1.0)]
+        if angle in ANGLES:
+            assert np.mean(along) > 0.5, angle  # drawn (dashed: below)
+        else:
+            assert not any(along[10:]), angle  # nothing between the directions (past the arrow's tip)
+        if angle in ANGLES:
+            before = [ink(angle, rr) for rr in np.arange(0.7 * cfg.arrow_length_m / m, r_in - 2, 1.0)]
+            assert not any(before), angle  # nothing between the arrow and ray_inner_m
+    # the dashes of the ray straight to the right (270): 3 px drawn, 3 px not, every 6 px
+    row = lum[int(round(c)), int(round(c + r_in)) + 2:int(c + r_out) - 2]
+    gaps = np.flatnonzero(np.diff((row > 120).astype(int)) == 1)
+    assert len(gaps) > 10 and set(np.diff(gaps)) <= {5, 6, 7} and np.mean(np.diff(gaps)) == pytest.approx(6.0, abs=0.2)
+
+
+def test_a_path_of_two_points_is_drawn_open_and_a_pose_column_is_ignored():
+    cfg = TrajectoryMapConfig(legend=False)
+    pose = Pose2D(10.0, 10.0, 0.0)
+    c, ppm = (cfg.size_px - 1) / 2, 1 / cfg.metres_per_px
+    two = render_trajectory_map(house(), pose, [(7.0, 10.0), (10.0, 10.0)], (), cfg)
+    assert pixel(two, c, c + 2.0 * ppm) == PATH_RGB  # 2 m behind the robot
+    # an L: from (7, 13) to (7, 10) to the robot; open, so no chord from its end back to its start
+    path = np.array([(7.0, 13.0, 0.3), (7.0, 10.0, 0.1), (10.0, 10.0, 0.0)])  # (x, y, yaw) rows
+    img = render_trajectory_map(house(), pose, path, (), cfg)
+    assert np.array_equal(img, render_trajectory_map(house(), pose, path[:, :2], (), cfg))
+    assert pixel(img, c - 1.5 * ppm, c + 3.0 * ppm) == PATH_RGB  # on the leg x = 7 (3 m behind, 1.5 m left)
+    (u, v), = world_to_pixel(np.array([[8.5, 11.5]]), pose, cfg)  # the chord's middle
+    assert pixel(img, u, v) != PATH_RGB
+
+
+def test_the_latest_steps_are_numbered_beside_their_dots_and_the_first_says_start():
+    cfg = TrajectoryMapConfig(legend=False, numbered_steps=3)
+    pose = Pose2D(10.0, 10.0, 0.0)
+    c, ppm = (cfg.size_px - 1) / 2, 1 / cfg.metres_per_px
+    # six steps 1 m apart on a line 2.5 m to the robot's left (world +y), from 3 m behind to 2 m ahead
+    steps = [(k, 7.0 + k, 12.5) for k in range(6)]
+    img = render_trajectory_map(house(), pose, [], steps, cfg)
+    r = cfg.dot_radius_px
+    for k, x, y in steps:
+        (u, v), = world_to_pixel(np.array([[x, y]]), pose, cfg)
+        assert pixel(img, u, v) == PATH_RGB
+        right_above = bool(_dark(img[int(v) - r - 12:int(v) - r + 4, int(u) + r:int(u) + r + 14]).any())
+        assert right_above is (k >= 3), k  # steps 3, 4, 5 numbered, 1 and 2 plain, 0 is "start"
+        if k == 0:
+            dark = np.argwhere(_dark(img[int(v) - 20:int(v) + 30, int(u) - 25:int(u) + 26]))
+            assert len(dark) > 20 and dark[:, 0].min() + int(v) - 20 > v + r  # "start", below the dot
+            assert not right_above
+    # a different set of numbers: the number drawn is the step's own
+    other = render_trajectory_map(house(), pose, [], [(k + 10 * (k == 5), x, y) for k, x, y in steps], cfg)
+    (u, v), = world_to_pixel(np.array([[12.0, 12.5]]), pose, cfg)
+    box = (slice(int(v) - r - 12, int(v) - r + 4), slice(int(u) + r, int(u) + r + 30))
+    assert _dark(other[box]).sum() > _dark(img[box]).sum()  # "15" has more ink than "5"
+
+
+def test_the_legend_names_every_colour_left_to_right_with_a_one_metre_scale():
+    cfg = TrajectoryMapConfig()
+    pose = Pose2D(10.0, 10.0, 0.0)
+    img = render_trajectory_map(house(), pose, [], (), cfg)
+    plain = render_trajectory_map(house(), pose, [], (), TrajectoryMapConfig(legend=False))
+    n = cfg.size_px
+    changed = np.flatnonzero(np.any(img != plain, axis=(1, 2)))
+    band = img[changed.min():]
+    assert changed.max() == n - 1 and 12 < n - changed.min() < 40  # a band along the bottom edge
+    assert np.mean(_is(band, (255, 255, 255))) > 0.6
+    row = band[len(band) // 2]
+    starts = []
+    for rgb in (PATH_RGB, ROBOT_RGB, FREE_RGB, EXPLORED_RGB, OCCUPIED_RGB, UNKNOWN_RGB):
+        cols = np.flatnonzero(_is(row[None], rgb)[0])
+        assert 6 <= len(cols) <= 10, rgb  # a swatch about 8 px wide
+        starts.append(cols[0])
+        sw = _is(band, rgb)[:, cols[0]:cols[-1] + 1]
+        assert 6 <= sw.any(axis=1).sum() <= 9, rgb  # and about 7 px high, in a black frame:
+        framed = band[:, cols[0] - 1]
+        assert _dark(framed[None])[0].sum() >= 8, rgb
+    assert starts == sorted(starts) and min(np.diff(starts)) > 25  # in order, each with its word
+    for s0, s1 in zip(starts, starts[1:] + [n]):
+        assert _dark(band[:, s0 + 12:min(s1, s0 + 40)]).sum() > 10  # the word after the swatch
+    # the scale: a black line 1 m long ending 6 px from the right edge, "1 m" above it
+    ppm = 1 / cfg.metres_per_px
+    right = n - 6 - int(ppm) - 8  # the scale's region: right of the last word
+    runs = [np.flatnonzero(_is(r[None], (0, 0, 0))[0][right:]) + right for r in band]
+    line = max(runs, key=len)
+    assert len(line) == pytest.approx(ppm, abs=3) and n - 6 <= line[-1] <= n - 5
+    assert np.all(np.diff(line) == 1)  # one unbroken line
+    above = band[:len(band) // 2 - 2, int(n - 6 - ppm):n - 6]
+    assert np.sum(np.all(above < 200, axis=-1)) > 5  # the small "1 m" above the line
+
+
+def test_the_image_carries_no_markers_and_its_config():
+    im = trajectory_map_image(house(), Pose2D(10.0, 10.0, 0.0), [], (), TrajectoryMapConfig(size_px=128))
+    assert im.rgb.shape == (128, 128, 3) and im.markers == () and im.caption == CAPTION
