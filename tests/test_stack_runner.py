@@ -6,6 +6,7 @@ agent's error. No simulator, no solver."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -73,10 +74,10 @@ def test_an_unknown_executor_is_refused():
 
 def test_the_ekf_starts_from_the_resets_pose_fix_before_a_start_guess():
     robot = KinematicRobot(Pose2D(1.0, 2.0, 0.5))
-    stack = StackConfig().build(robot, first_step(Pose2D(1.0, 2.0, 0.5), std_xy=0.3), start_guess=Pose2D(-4.0, 0.0, 0.0),
-                                optimising_cls=RecordingExecutor)
+    stack = StackConfig().build(robot, first_step(Pose2D(1.0, 2.0, 0.5), std_xy=0.3, std_yaw=0.2),
+                                start_guess=Pose2D(-4.0, 0.0, 0.0), optimising_cls=RecordingExecutor)
     assert (stack.pose.x, stack.pose.y, stack.pose.yaw) == pytest.approx((1.0, 2.0, 0.5))
-    assert stack.ekf.covariance[0, 0] == pytest.approx(0.3 ** 2)  # the fix's own std
+    assert np.diag(stack.ekf.covariance) == pytest.approx([0.3 ** 2, 0.3 ** 2, 0.2 ** 2])  # the fix's own stds
 
 
 def test_without_a_fix_the_ekf_starts_from_the_start_guess_with_the_configured_std():
@@ -90,6 +91,21 @@ def test_without_a_fix_the_ekf_starts_from_the_start_guess_with_the_configured_s
 def test_without_a_fix_or_a_start_guess_there_is_no_stack():
     with pytest.raises(ValueError, match="no pose fix"):
         StackConfig().build(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), first_step(None))
+
+
+def test_every_part_gets_its_own_config():
+    from wmnav_plan.control.executor import ExecutorConfig
+    from wmnav_plan.control.naive import NaiveConfig
+    from wmnav_plan.estimation.ekf import EKFConfig
+    from wmnav_plan.perception.occupancy import OccupancyConfig
+
+    cfg = StackConfig(ekf=EKFConfig(initial_std_xy=0.4), occupancy=OccupancyConfig(resolution=0.1),
+                      execution=ExecutorConfig(max_replans=1), naive=NaiveConfig(goal_tolerance=0.3))
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
+    opt = cfg.build(robot, first_step(Pose2D(0.0, 0.0, 0.0)), optimising_cls=RecordingExecutor)
+    assert opt.ekf.config == cfg.ekf and opt.occupancy.config == cfg.occupancy and opt.executor.config == cfg.execution
+    naive = replace(cfg, executor="naive").build(robot, first_step(Pose2D(0.0, 0.0, 0.0)))
+    assert naive.executor.config == cfg.naive
 
 
 def test_the_configured_executor_and_driver_are_built():
@@ -171,14 +187,15 @@ def test_a_turn_ends_stopped():
     assert rep.reached and rep.commands[-1] == (0.0, 0.0)
 
 
-@pytest.mark.parametrize("r", [0.0, 1.0])
+@pytest.mark.parametrize("r", [0.0, 0.05, 1.0])
 def test_an_interrupted_motion_ends_with_its_reason_and_is_kept(r):
     robot = InterruptingRobot(Pose2D(1.0, 1.0, math.pi / 2))
     stack = StackConfig(executor="naive").build(robot, first_step(Pose2D(1.0, 1.0, math.pi / 2)))
     rep = stack.execute(PolarAction(r, 0.0))
     assert rep.reason == ExecutionOutcome.INTERRUPTED and not rep.reached and rep.detail == "link dropped"
-    assert rep.executor == ("turn" if r == 0.0 else "naive")
-    assert rep.goal == pytest.approx((1.0, 1.0 + r))  # a move's goal is where it was going
+    turn = r < PURE_TURN_R_M
+    assert rep.executor == ("turn" if turn else "naive") and rep.action == PolarAction(r, 0.0)
+    assert rep.goal == pytest.approx((1.0, 1.0 + (0.0 if turn else r)))  # a move's goal is where it was going
     assert stack.reports == [rep]
 
 
@@ -225,9 +242,15 @@ def test_a_stop_at_the_last_allowed_step_counts():
     assert trace.steps == 4 and trace.stopped
 
 
-def test_an_agent_error_ends_the_episode_and_keeps_the_steps_before_it():
+def test_the_default_step_budget_is_40():
+    assert run_episode(ScriptedAgent(), object(), "bed").steps == 40
+
+
+def test_an_agent_error_ends_the_episode_and_keeps_the_steps_before_it(caplog):
     agent, seen = ScriptedAgent(fail_at=2), []
-    trace = run_episode(agent, object(), "bed", max_steps=10, on_step=seen.append)
+    with caplog.at_level("ERROR", logger="wmnav_plan.policy.runner"):
+        trace = run_episode(agent, object(), "bed", max_steps=10, on_step=seen.append)
+    assert "step 2 of scripted failed" in caplog.text and "no such marker" in caplog.text  # with the traceback
     assert [r.step for r in trace.records] == [0, 1] and seen == trace.records
     assert trace.error == "step 2: KeyError: 'no such marker'" and not trace.stopped
     assert agent.k == 3  # nothing after the failed step
