@@ -280,17 +280,26 @@ def test_a_target_is_not_in_sight_from_behind_where_it_was_seen_from():
 
 
 # -- reachable_end: where a blocked final approach ends instead ------------------------------
+OX, OY = 3.0, -2.0
+"""The reachable_end scenes sit this far off the origin (every distance is measured from the
+target's or the robot's own place)."""
+
+
+def _at(x: float, y: float) -> tuple[float, float]:
+    return x + OX, y + OY
+
+
 def _sofa_scene(height: float = np.inf):
-    """5 cm cells, x -1..4, y -2..2: a block from x = 1.0 to 1.7 m, y -0.5..0.5 (its top at
-    `height`; a layout's cells are walls, inf), the target at (2.0, 0) just behind it, seen
-    from close by; the robot at the origin, turned."""
+    """5 cm cells, x -1..4, y -2..2 (off the origin by OX, OY): a block from x = 1.0 to 1.7 m,
+    y -0.5..0.5 (its top at `height`; a layout's cells are walls, inf), the target at (2.0, 0)
+    just behind it, seen from close by; the robot at (0, 0), turned."""
     state = np.zeros((80, 100), np.int8)
     state[30:50, 40:54] = 1
-    occ = OccupancyMap.from_layout(state, (-1.0, -2.0))
+    occ = OccupancyMap.from_layout(state, _at(-1.0, -2.0))
     occ.top_heights[state == 1] = height
     mem = GoalMemory()
-    mem.add((2.0, 0.0), 0, seen_from=(1.9, 0.6))
-    return occ, mem, Pose2D(0.0, 0.0, 0.3)
+    mem.add(_at(2.0, 0.0), 0, seen_from=_at(1.9, 0.6))
+    return occ, mem, Pose2D(*_at(0.0, 0.0), 0.3)
 
 
 def _qualifying(occ, mem, pose):
@@ -319,11 +328,11 @@ def test_a_blocked_final_approach_ends_at_the_nearest_place_by_path_with_the_tar
     from wmnav_plan.policy.goal_memory import REACH_MARGIN, reachable_end
 
     occ, mem, pose = _sofa_scene(height)
-    end = reachable_end(mem, pose, occ, (1.45, 0.0))  # the straight approach's end: in the block
+    end = reachable_end(mem, pose, occ, _at(1.45, 0.0))  # the straight approach's end: in the block
     assert end is not None
     i, j = occ.to_cell(*end)
     assert not occ.inflated[i, j]
-    assert math.hypot(end[0] - 2.0, end[1]) <= mem.config.stop_distance - REACH_MARGIN + 1e-9
+    assert math.dist(end, _at(2.0, 0.0)) <= mem.config.stop_distance - REACH_MARGIN + 1e-9
     assert target_in_sight(mem, occ, *end)
     q = _qualifying(occ, mem, pose)
     assert q[i, j] == pytest.approx(q.min())  # no qualifying place is nearer by path
@@ -334,8 +343,8 @@ def test_a_reachable_end_needs_no_other_place():
     from wmnav_plan.policy.goal_memory import reachable_end
 
     occ, mem, pose = _sofa_scene()
-    assert reachable_end(mem, pose, occ, (0.6, 0.0)) is None  # before the block
-    assert reachable_end(mem, pose, occ, (2.3, 0.0)) is None  # behind it, around the block
+    assert reachable_end(mem, pose, occ, _at(0.6, 0.0)) is None  # before the block
+    assert reachable_end(mem, pose, occ, _at(2.3, 0.0)) is None  # behind it, around the block
 
 
 def test_a_target_behind_a_wall_has_no_place_to_end_but_behind_low_furniture_it_has():
@@ -348,23 +357,23 @@ def test_a_target_behind_a_wall_has_no_place_to_end_but_behind_low_furniture_it_
     state = np.zeros((80, 100), np.int8)
     state[:, 66] = 1  # x 2.30-2.35, across the map
     for height, found in ((np.inf, False), (0.5, True)):
-        occ = OccupancyMap.from_layout(state, (-1.0, -2.0))
+        occ = OccupancyMap.from_layout(state, _at(-1.0, -2.0))
         occ.top_heights[state == 1] = height
         mem = GoalMemory()
-        mem.add((2.0, 0.0), 0, seen_from=(2.0, 0.5))
-        end = reachable_end(mem, Pose2D(3.5, 0.0, math.pi), occ, (2.55, 0.0))
+        mem.add(_at(2.0, 0.0), 0, seen_from=_at(2.0, 0.5))
+        end = reachable_end(mem, Pose2D(*_at(3.5, 0.0), math.pi), occ, _at(2.55, 0.0))
         assert (end is not None) is found, height
         if found:
-            assert end[0] > 2.35 and math.hypot(end[0] - 2.0, end[1]) <= 0.7 + 1e-9
+            assert end[0] - OX > 2.35 and math.dist(end, _at(2.0, 0.0)) <= 0.7 + 1e-9
 
 
 def test_reachable_end_without_a_target_a_map_or_the_robot_on_it_is_none():
     from wmnav_plan.policy.goal_memory import reachable_end
 
     occ, mem, pose = _sofa_scene()
-    assert reachable_end(GoalMemory(), pose, occ, (1.45, 0.0)) is None
-    assert reachable_end(mem, pose, OccupancyMap(), (1.45, 0.0)) is None
-    assert reachable_end(mem, Pose2D(-5.0, 0.0, 0.0), occ, (1.45, 0.0)) is None
-    touching = Pose2D(0.76, 0.0, 0.0)  # on an inflated cell by the block: its own cell counts as free
+    assert reachable_end(GoalMemory(), pose, occ, _at(1.45, 0.0)) is None
+    assert reachable_end(mem, pose, OccupancyMap(), _at(1.45, 0.0)) is None
+    assert reachable_end(mem, Pose2D(*_at(-5.0, 0.0), 0.0), occ, _at(1.45, 0.0)) is None
+    touching = Pose2D(*_at(0.76, 0.0), 0.0)  # on an inflated cell by the block: its own cell counts as free
     assert occ.inflated[occ.to_cell(touching.x, touching.y)]
-    assert reachable_end(mem, touching, occ, (1.45, 0.0)) is not None
+    assert reachable_end(mem, touching, occ, _at(1.45, 0.0)) is not None
