@@ -15,7 +15,7 @@ from test_wmnav_agent import ANGLES, SPEC, FakeStack, ScriptedVLM, always, in_vi
 from test_wmnav_steps import START, ReportingStack, semantic_bed_stack
 
 from wmnav_plan.control.drive import PolarAction
-from wmnav_plan.interfaces import Pose2D
+from wmnav_plan.interfaces import Pose2D, SemanticLabel
 from wmnav_plan.perception.navigability import compute_navigability
 from wmnav_plan.perception.occupancy import OccupancyMap
 from wmnav_plan.policy.baselines import (
@@ -357,3 +357,135 @@ def test_vlmnav_asks_about_the_goal_by_name():
     vlmnav(FakeStack(), vlm).step()
     for r in vlm.requests:
         assert GOAL_NAMES["bed"] in r.prompt
+
+
+# -- each agent uses its own config -------------------------------------------------------------
+def no_floor():
+    """A navigability config under which no pixel is floor (no move is ever offered)."""
+    from wmnav_plan.perception.navigability import NavigabilityConfig
+
+    return NavigabilityConfig(floor_tolerance=0.0)
+
+
+def test_the_random_agent_uses_its_proposer_navigability_and_detector_configs():
+    stack = FakeStack()
+    random_agent(stack, proposer=ProposerConfig(max_length=1.2)).step()
+    assert 0.75 < stack.actions[0].r <= 1.2  # (1.7 by default on open floor)
+    stack = FakeStack()
+    random_agent(stack, navigability=no_floor()).step()
+    assert stack.actions == [PolarAction(0.0, math.pi)]  # nothing is floor: no candidate anywhere
+    from wmnav_plan.policy.detect import DetectorConfig
+
+    stack = semantic_bed_stack(2.5)
+    rec = random_agent(stack, semantic=DetectorConfig(min_pixels=100_000)).step()
+    assert rec.goal_views == [] and rec.goal_point is None
+
+
+def test_the_frontier_agent_uses_its_goal_and_detector_configs():
+    from wmnav_plan.policy.detect import DetectorConfig
+
+    stack = semantic_bed_stack(2.5)
+    agent = frontier_agent(stack, semantic=DetectorConfig(min_pixels=100_000))
+    assert agent.step().goal_views == []
+    stack = semantic_bed_stack(2.5)
+    agent = frontier_agent(stack, goal=GoalMemoryConfig(max_failed_approaches=1))
+    agent.step()
+    agent.step()  # no progress (the fake robot does not move): one failure is the limit
+    assert agent.goals.given_up and agent.goals.clusters == []
+
+
+def test_a_baseline_counts_its_steps_and_times_its_moves():
+    import time
+
+    agent = random_agent(FakeStack())
+    t0 = time.perf_counter()
+    recs = [agent.step() for _ in range(3)]
+    outer = time.perf_counter() - t0
+    assert [r.step for r in recs] == [0, 1, 2]
+    assert all(0.0 <= r.timing["execute"] <= outer for r in recs)
+
+
+def test_a_sighting_is_placed_with_its_range_and_step():
+    stack = semantic_bed_stack(2.5)
+    agent = random_agent(stack)
+    agent.step()
+    agent.step()
+    t = agent.goals.target
+    assert t.best_range == pytest.approx(math.dist(t.point, (START.x, START.y)), abs=0.2)  # seen from 2.5 m, not 1 m
+    assert t.last_step == 2 and len(t.points) == 2  # the second step's sighting (steps count from 1 here)
+
+
+@pytest.mark.parametrize("detector", ["semantic", "vlm"])
+def test_a_look_that_misses_the_target_drops_only_what_lies_in_that_view(detector):
+    """Near the target (off both axes of the robot), the view facing it sees no goal: the
+    target goes; a cluster 75 degrees off that view's heading, and (vlm) one beyond the depth
+    limit plus merge_radius, stay; one in the view within that range goes too."""
+    vlm = ScriptedVLM(predict=predict([[1, 1, 1, 1, 1, 1]]), goal_action=always({"action": 0, "reason": "none"}))
+    stack = ReportingStack(walls=[None, None, None, None, 4.0, None], pose=START)
+    agent = random_agent(stack, detector=detector, vlm=vlm if detector == "vlm" else None)
+    face = math.radians(270)  # view 4
+    d = 1.5
+
+    def at(r, off_deg):
+        a = face + math.radians(off_deg)
+        return START.x + r * math.cos(a), START.y + r * math.sin(a)
+
+    target = agent.goals.add(at(d, 10.0), 0, seen_from=at(d - 1.0, 10.0))
+    beside = agent.goals.add(at(2.0, 75.0), 0, seen_from=(START.x, START.y))
+    far_in = agent.goals.add(at(5.5, -10.0), 0, seen_from=(START.x, START.y))
+    beyond = agent.goals.add(at(6.6, -10.0), 0, seen_from=(START.x, START.y))
+    assert agent.goals.target is target
+    agent.step()
+    kept = agent.goals.clusters
+    assert target not in kept and beside in kept
+    if detector == "vlm":
+        assert far_in not in kept and beyond in kept
+
+
+def test_the_vlm_detector_shows_predictvlm_the_mosaic():
+    from wmnav_plan.policy.wmnav import MOSAIC_WIDTH
+
+    vlm = ScriptedVLM(predict=predict([[1, 1, 1, 1, 1, 1]]))
+    random_agent(ReportingStack(), detector="vlm", vlm=vlm).step()
+    (req,) = vlm.requests
+    assert len(req.images) == 1 and req.images[0].rgb.shape[1] == MOSAIC_WIDTH
+
+
+def test_vlmnav_shows_the_forward_view_with_its_labels_and_the_markers_drawn():
+    calls = []
+    vlm = ScriptedVLM(stop=always({"stop": False}), explore_action=always({"action": 1}))
+    stack = ReportingStack()
+    agent = vlmnav(stack, vlm)
+    forward = stack.robot.capture(0.0)
+    forward = type(forward)(np.full_like(forward.rgb, 90), forward.depth, forward.yaw_offset, forward.spec,
+                            semantic=np.ones(forward.depth.shape, np.int32),
+                            labels={1: SemanticLabel("structure", "floor", "floor|0")})
+    stack.robot = SimpleNamespace(capture=lambda yaw: calls.append(yaw) or forward)
+    agent.step()
+    assert calls == [0.0]
+    stop, act = vlm.requests
+    for req in (stop, act):
+        (img,) = req.images
+        assert img.semantic is forward.semantic and img.labels == forward.labels
+    assert np.array_equal(stop.images[0].rgb, forward.rgb) and stop.images[0].markers == ()
+    assert not np.array_equal(act.images[0].rgb, forward.rgb) and act.images[0].markers  # markers drawn on it
+    assert act.images[0].caption == "action markers" and stop.images[0].caption == "forward"
+    assert agent.config.proposer == VLMnavConfig().proposer and agent.goal_config == GoalMemoryConfig()
+
+
+def test_vlmnav_uses_its_proposer_and_navigability_configs():
+    from dataclasses import replace
+
+    vlm = ScriptedVLM(stop=always({"stop": False}), explore_action=always({"action": 1}))
+    stack = FakeStack()
+    stack.robot = SimpleNamespace(capture=lambda yaw=0.0: make_view(SPEC, 0.0))
+    agent = VLMnavAgent(VLMnavConfig(proposer=ProposerConfig(max_length=1.2)), VLMClient(vlm))
+    agent.reset("bed", stack)
+    agent.step()
+    assert 0.75 < stack.actions[0].r <= 1.2  # (1.7 by default on open floor)
+    stack = FakeStack()
+    stack.robot = SimpleNamespace(capture=lambda yaw=0.0: make_view(SPEC, 0.0))
+    agent = VLMnavAgent(replace(VLMnavConfig(), navigability=no_floor()), VLMClient(vlm))
+    agent.reset("bed", stack)
+    agent.step()
+    assert stack.actions == [PolarAction(0.0, math.pi)] and vlm.count("explore_action") == 1  # (the first agent's)
