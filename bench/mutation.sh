@@ -16,9 +16,14 @@
 #                                                                  # the other policy files that decide
 #                                                                  #  (~350-440 mutants each, 2-5 min)
 #   bench/mutation.sh policy_baselines policy_trajectory_map policy_markers policy_stack policy_runner
-#   bench/mutation.sh policy_presets policy_records   # the rest of policy/ (each well under 100 mutants
-#                                                     #  but baselines, ~180 and trajectory_map)
+#   bench/mutation.sh policy_presets policy_records   # the rest of policy/ (mutants: baselines ~520,
+#                                                     #  trajectory_map ~650, markers ~140, stack ~110,
+#                                                     #  presets ~90, records ~50, runner ~35; 1-15 min each)
 #   bench/mutation.sh --only '*x_reachable_end__*' policy_goal_memory   # one function of a module
+#   bench/mutation.sh --jobs 1 --only '*x_time_parametrize__*' --only '*x_rk4_numpy__*' \
+#       --only '*ǁTrajectoryǁsample__*' --only '*ǁTrajectoryOptimizerǁ_check__*' \
+#       --only '*ǁTrajectoryOptimizerǁ_radii__*' --only '*ǁTrajectoryOptimizerǁintervals_for__*' \
+#       --only '*ǁTrajectoryOptimizerǁ__init____*' trajopt    # trajopt's deciding functions, not the NLP build
 #   bench/mutation.sh --jobs 1 --only '*MPCControllerǁstep__*' mpc  # only the mutants of matching names
 #                                                                  #  (mutmut's names, fnmatch globs; repeatable:
 #                                                                  #  a part of a big module, or its survivors)
@@ -72,7 +77,7 @@ while [[ $# -gt 0 ]]; do
     --jobs) JOBS="$2"; shift 2 ;;
     --only) ONLY+=("$2"); shift 2 ;;
     --list) for k in "${!MOD[@]}"; do echo "$k: ${MOD[$k]}"; done | sort; exit 0 ;;
-    -h|--help) sed -n '2,27p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,32p' "$0"; exit 0 ;;
     -*) echo "mutation.sh: unknown option $1" >&2; exit 2 ;;
     *) break ;;
   esac
