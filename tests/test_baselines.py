@@ -62,9 +62,12 @@ def test_build_agent_gives_each_baseline_its_detector_and_seed():
     assert type(v) is VLMnavAgent and v.vlm.backend is vlm
     with pytest.raises(ValueError, match="needs a VLM"):
         build_agent("random", None, detector="vlm")
-    with pytest.raises(ValueError, match="unknown agent"):
+    assert build_agent("random", vlm, detector="vlm").vlm.backend is vlm
+    assert build_agent("frontier", vlm, detector="semantic").vlm is None  # a VLM only for the vlm detector
+    assert build_agent("random", vlm, detector="semantic").vlm is None
+    with pytest.raises(ValueError, match="unknown agent 'greedy'; known: wmnav, vlmnav, frontier, random"):
         build_agent("greedy", vlm)
-    with pytest.raises(ValueError, match="unknown detector"):
+    with pytest.raises(ValueError, match="unknown detector 'oracle'; known: vlm, semantic"):
         build_agent("random", vlm, detector="oracle")
 
 
