@@ -39,7 +39,10 @@ def test_an_execution_summary_keeps_the_reports_figures_and_the_medians_of_its_t
         "ompl_ms": 4.0, "traj_ms": 4.0, "mpc_ms": None, "tracking_rmse_m": (0.125) ** 0.5, "wall_s": 0.7,
         "detail": "contact at the door",
     }
-    assert summarise_execution(ExecutionReport("naive", PolarAction(0.0, 1.0), (0.0, 0.0)))["goal_used"] is None
+    bare = ExecutionReport("naive", PolarAction(0.0, 1.0), (0.0, 0.0))
+    assert summarise_execution(bare)["goal_used"] is None
+    bare.mpc_ms = [0.5, 0.7, 0.2]
+    assert summarise_execution(bare)["mpc_ms"] == 0.5 and summarise_execution(bare)["ompl_ms"] is None
 
 
 def test_a_fresh_step_record_is_an_explore_step_without_a_stop_and_shares_no_lists():
