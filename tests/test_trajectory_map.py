@@ -191,6 +191,10 @@ def _dark(img: np.ndarray) -> np.ndarray:
     return np.all(img < 80, axis=-1)
 
 
+def ppm_of(cfg: TrajectoryMapConfig) -> float:
+    return 1.0 / cfg.metres_per_px
+
+
 def test_the_config_refuses_tiny_pictures_and_empty_spans():
     for bad in (dict(size_px=63), dict(span_m=0.0), dict(span_m=-1.0)):
         with pytest.raises(ValueError, match="size_px >= 64 and span_m > 0"):
@@ -205,6 +209,7 @@ def test_the_map_is_placed_to_the_cell_off_the_origin_and_turned():
     st = np.zeros((200, 200), np.int8)  # 5 cm cells from (-3, -4): x -3..7, y -4..6
     st[:, 180:] = 1  # x >= 6.0
     st[:, :20] = -1  # x < -2.0 unknown
+    st[180:, 20:180] = 1  # y >= 5.0
     occ = OccupancyMap.from_layout(st, (-3.0, -4.0))
     occ.explored[100:120, 100:120] = True  # x 2.0-3.0, y 1.0-2.0
     pose = Pose2D(4.5, 1.0, 0.7)
@@ -216,6 +221,10 @@ def test_the_map_is_placed_to_the_cell_off_the_origin_and_turned():
             if abs(np.dot([x - pose.x, y - pose.y], fwd)) < 1.5:  # away from the rays and labels
                 (u, v), = world_to_pixel(np.array([[x, y]]), pose, cfg)
                 assert pixel(img, u, v) == rgb, (x, y)
+    for x in (3.0, 4.0):
+        for y, rgb in ((4.97, FREE_RGB), (5.03, OCCUPIED_RGB)):
+            (u, v), = world_to_pixel(np.array([[x, y]]), pose, cfg)
+            assert pixel(img, u, v) == rgb, (x, y)
     (u, v), = world_to_pixel(np.array([[2.5, 1.5]]), pose, cfg)
     assert pixel(img, u, v) == EXPLORED_RGB
     far = render_trajectory_map(occ, Pose2D(12.0, 8.0, 0.7), [], (), cfg)
@@ -271,6 +280,10 @@ def test_the_dashed_rays_run_from_ray_inner_m_along_each_direction():
         if angle in ANGLES:
             before = [ink(angle, rr) for rr in np.arange(0.7 * cfg.arrow_length_m / m, r_in - 2, 1.0)]
             assert not any(before), angle  # nothing between the arrow and ray_inner_m
+    for angle in ANGLES:
+        assert any(ink(angle, rr) for rr in (r_in, r_in + 1, r_in + 2)), angle  # the first dash at ray_inner_m
+        past = [ink(angle, rr) for rr in np.arange(cfg.label_radius_frac * n + 16, cfg.label_radius_frac * n + 30)]
+        assert not any(past), angle  # nothing beyond the label
     # the dashes of the ray straight to the right (270): 3 px drawn, 3 px not, every 6 px
     row = lum[int(round(c)), int(round(c + r_in)) + 2:int(c + r_out) - 2]
     gaps = np.flatnonzero(np.diff((row > 120).astype(int)) == 1)
@@ -293,27 +306,37 @@ def test_a_path_of_two_points_is_drawn_open_and_a_pose_column_is_ignored():
 
 
 def test_the_latest_steps_are_numbered_beside_their_dots_and_the_first_says_start():
+    import cv2
+
     cfg = TrajectoryMapConfig(legend=False, numbered_steps=3)
     pose = Pose2D(10.0, 10.0, 0.0)
-    c, ppm = (cfg.size_px - 1) / 2, 1 / cfg.metres_per_px
-    # six steps 1 m apart on a line 2.5 m to the robot's left (world +y), from 3 m behind to 2 m ahead
-    steps = [(k, 7.0 + k, 12.5) for k in range(6)]
+    # eight steps 0.7 m apart on a line 2.5 m to the robot's left (world +y), 3 m behind to 1.9 m ahead
+    steps = [(k, 7.0 + 0.7 * k, 12.5) for k in range(8)]
     img = render_trajectory_map(house(), pose, [], steps, cfg)
     r = cfg.dot_radius_px
     for k, x, y in steps:
         (u, v), = world_to_pixel(np.array([[x, y]]), pose, cfg)
         assert pixel(img, u, v) == PATH_RGB
         right_above = bool(_dark(img[int(v) - r - 12:int(v) - r + 4, int(u) + r:int(u) + r + 14]).any())
-        assert right_above is (k >= 3), k  # steps 3, 4, 5 numbered, 1 and 2 plain, 0 is "start"
+        assert right_above is (k >= 5), k  # steps 5, 6, 7 numbered, 1 to 4 plain, 0 is "start"
+        orange = np.argwhere(_is(img[int(v) - 3 * r:int(v) + 3 * r, int(u) - 3 * r:int(u) + 3 * r], PATH_RGB))
+        assert np.abs(orange - 3 * r).max() <= r + 1  # a dot of dot_radius_px
         if k == 0:
-            dark = np.argwhere(_dark(img[int(v) - 20:int(v) + 30, int(u) - 25:int(u) + 26]))
-            assert len(dark) > 20 and dark[:, 0].min() + int(v) - 20 > v + r  # "start", below the dot
+            win = img[int(v) + r:int(v) + r + 20, int(u) - 25:int(u) + 26]
+            dark = np.argwhere(_dark(win))
+            assert len(dark) > 20  # "start", below the dot, written on the map (no white box):
+            width = dark[:, 1].max() - dark[:, 1].min() + 1
+            assert width == pytest.approx(cv2.getTextSize("start", cv2.FONT_HERSHEY_SIMPLEX, 0.8 * cfg.font_scale, 1)[0][0], abs=3)
+            rows = slice(dark[:, 0].min(), dark[:, 0].max() + 1)
+            cols = slice(dark[:, 1].min(), dark[:, 1].max() + 1)
+            assert _is(win[rows, cols], FREE_RGB).any()  # the floor shows between the letters
             assert not right_above
-    # a different set of numbers: the number drawn is the step's own
-    other = render_trajectory_map(house(), pose, [], [(k + 10 * (k == 5), x, y) for k, x, y in steps], cfg)
-    (u, v), = world_to_pixel(np.array([[12.0, 12.5]]), pose, cfg)
+    # a different set of numbers: the number drawn is the step's own, outlined on the map
+    other = render_trajectory_map(house(), pose, [], [(k + 10 * (k == 7), x, y) for k, x, y in steps], cfg)
+    (u, v), = world_to_pixel(np.array([[steps[7][1], 12.5]]), pose, cfg)
     box = (slice(int(v) - r - 12, int(v) - r + 4), slice(int(u) + r, int(u) + r + 30))
-    assert _dark(other[box]).sum() > _dark(img[box]).sum()  # "15" has more ink than "5"
+    assert _dark(other[box]).sum() > _dark(img[box]).sum()  # "17" has more ink than "7"
+    assert _is(img[box], FREE_RGB).any()
 
 
 def test_the_legend_names_every_colour_left_to_right_with_a_one_metre_scale():
@@ -337,8 +360,13 @@ def test_the_legend_names_every_colour_left_to_right_with_a_one_metre_scale():
         framed = band[:, cols[0] - 1]
         assert _dark(framed[None])[0].sum() >= 8, rgb
     assert starts == sorted(starts) and min(np.diff(starts)) > 25  # in order, each with its word
-    for s0, s1 in zip(starts, starts[1:] + [n]):
-        assert _dark(band[:, s0 + 12:min(s1, s0 + 40)]).sum() > 10  # the word after the swatch
+    import cv2
+
+    words = ("path", "robot", "free", "seen up close", "obstacle", "unknown")
+    for word, s0, s1 in zip(words, starts, starts[1:] + [n - 6 - int(ppm_of(cfg)) - 4]):
+        ink = np.flatnonzero(_dark(band[:, s0 + 11:s1 - 1]).any(axis=0))
+        tw = cv2.getTextSize(word, cv2.FONT_HERSHEY_SIMPLEX, 0.8 * cfg.font_scale, 1)[0][0]
+        assert ink[-1] - ink[0] + 1 == pytest.approx(tw, abs=3), word  # the word, by its width
     # the scale: a black line 1 m long ending 6 px from the right edge, "1 m" above it
     ppm = 1 / cfg.metres_per_px
     right = n - 6 - int(ppm) - 8  # the scale's region: right of the last word
