@@ -288,11 +288,13 @@ def test_the_vlm_detector_adds_a_sighting_of_the_facing_view():
 
 
 # -- VLMnav ------------------------------------------------------------------------------------
-def vlmnav(stack, vlm, wall: float | None = None):
-    """VLMnav on `stack`, its robot's forward view open floor, or a wall `wall` metres ahead."""
+def vlmnav(stack, vlm, wall: float | None = None, **cfg):
+    """VLMnav on `stack`, its robot's forward view open floor, or a wall `wall` metres ahead;
+    the semantic detector by default (no goal in these views: the marker choice is what is
+    tested here; tests/test_vlmnav.py has the shared detector on the forward view)."""
     forward = make_view(SPEC, 0.0, **({} if wall is None else {"boxes": (wall_box(0.0, wall),)}))
     stack.robot = SimpleNamespace(capture=lambda yaw=0.0: forward)
-    a = VLMnavAgent(VLMnavConfig(), VLMClient(vlm))
+    a = VLMnavAgent(VLMnavConfig(**{"detector": "semantic", **cfg}), VLMClient(vlm))
     a.reset("bed", stack)
     return a
 
@@ -300,7 +302,7 @@ def vlmnav(stack, vlm, wall: float | None = None):
 def test_vlmnav_stops_on_the_stop_vote_without_moving():
     vlm = ScriptedVLM(stop=always({"stop": True, "reason": "the bed is here"}), explore_action=always({"action": 1}))
     stack = FakeStack()
-    rec = vlmnav(stack, vlm).step()
+    rec = vlmnav(stack, vlm, stop_vote=True).step()
     assert rec.stop and rec.stop_reason == StopReason.STOP_VLM and stack.actions == []
     assert vlm.count("explore_action") == 0
     (req,) = vlm.requests
@@ -357,7 +359,8 @@ def test_vlmnav_turns_around_unasked_when_nothing_is_ahead():
 
 def test_vlmnav_asks_about_the_goal_by_name():
     vlm = ScriptedVLM(stop=always({"stop": False}), explore_action=always({"action": 1}))
-    vlmnav(FakeStack(), vlm).step()
+    vlmnav(FakeStack(), vlm, stop_vote=True).step()
+    assert {r.task for r in vlm.requests} == {"stop", "explore_action"}
     for r in vlm.requests:
         assert GOAL_NAMES["bed"] in r.prompt
 
@@ -458,7 +461,7 @@ def test_vlmnav_shows_the_forward_view_with_its_labels_and_the_markers_drawn():
     calls = []
     vlm = ScriptedVLM(stop=always({"stop": False}), explore_action=always({"action": 1}))
     stack = ReportingStack()
-    agent = vlmnav(stack, vlm)
+    agent = vlmnav(stack, vlm, stop_vote=True)
     forward = stack.robot.capture(0.0)
     forward = type(forward)(np.full_like(forward.rgb, 90), forward.depth, forward.yaw_offset, forward.spec,
                             semantic=np.ones(forward.depth.shape, np.int32),
@@ -482,13 +485,13 @@ def test_vlmnav_uses_its_proposer_and_navigability_configs():
     vlm = ScriptedVLM(stop=always({"stop": False}), explore_action=always({"action": 1}))
     stack = FakeStack()
     stack.robot = SimpleNamespace(capture=lambda yaw=0.0: make_view(SPEC, 0.0))
-    agent = VLMnavAgent(VLMnavConfig(proposer=ProposerConfig(max_length=1.2)), VLMClient(vlm))
+    agent = VLMnavAgent(VLMnavConfig(proposer=ProposerConfig(max_length=1.2), detector="semantic"), VLMClient(vlm))
     agent.reset("bed", stack)
     agent.step()
     assert 0.75 < stack.actions[0].r <= 1.2  # (1.7 by default on open floor)
     stack = FakeStack()
     stack.robot = SimpleNamespace(capture=lambda yaw=0.0: make_view(SPEC, 0.0))
-    agent = VLMnavAgent(replace(VLMnavConfig(), navigability=no_floor()), VLMClient(vlm))
+    agent = VLMnavAgent(replace(VLMnavConfig(detector="semantic"), navigability=no_floor()), VLMClient(vlm))
     agent.reset("bed", stack)
     agent.step()
     assert stack.actions == [PolarAction(0.0, math.pi)] and vlm.count("explore_action") == 1  # (the first agent's)
