@@ -85,6 +85,13 @@ def test_turn_rate_and_its_acceleration_are_checked_both_ways():
         assert check(optimizer(omega_max=0.6, alpha_max=0.6), open_grid(), drive(u)).status == "ok"
 
 
+def test_every_knot_after_the_start_is_checked():
+    """A turn rate above the limit at knot 1 only (the start knot is the given state)."""
+    t = check(optimizer(omega_max=0.25), open_grid(), drive([(0.0, 0.6), (0.0, -0.6), (0.0, 0.0), (0.0, 0.0)]))
+    assert t.states[1, 4] == pytest.approx(0.3) and np.allclose(t.states[2:, 4], 0.0)
+    assert t.status == "infeasible" and t.violations["omega"] == pytest.approx(0.05)
+
+
 def test_backing_up_beyond_v_rev_is_infeasible():
     back = [(-0.4, 0.0), (-0.4, 0.0), (0.4, 0.0), (0.4, 0.0)]  # v 0, -0.2, -0.4, -0.2, 0
     assert check(optimizer(), open_grid(), drive(back)).violations["v"] == pytest.approx(0.4)  # v_rev 0
@@ -146,6 +153,13 @@ def test_a_trajectory_through_a_blocked_cell_is_a_collision():
     assert check(optimizer(v_max=0.3), open_grid((1.2, 0.9, 1.25, 1.1)), drive(STRAIGHT)).status == "infeasible"
 
 
+def test_a_trajectory_that_never_leaves_a_blocked_start_is_no_collision():
+    """Only samples after the robot first reaches free space count: a short move inside the
+    blocked area it started in (an inflated cell by a wall) has none."""
+    t = check(optimizer(), open_grid((0.5, 0.5, 2.0, 1.5)), drive(STRAIGHT))
+    assert t.collision_samples == 0 and t.status == "ok"
+
+
 def test_the_dense_check_uses_check_dt():
     """A one-cell (5 cm) wall is found by a fine check and missed by one of 1 s (samples at
     x = 1.0, 1.2, 1.4)."""
@@ -169,7 +183,8 @@ def test_trust_radii_are_the_clearance_less_the_margin_within_their_bounds():
 def test_the_interval_count_is_a_multiple_of_n_intervals_up_to_the_cap():
     opt = TrajectoryOptimizer(TrajOptConfig(n_intervals=2, max_intervals=6, max_dt=0.5))
     assert [opt.intervals_for(d) for d in (0.1, 1.0, 1.01, 2.0, 2.5, 3.0, 3.01, 100.0)] == [2, 2, 4, 4, 6, 6, 6, 6]
-    with pytest.raises(ValueError):
+    assert opt.last_nlp_ms == 0.0  # no solve yet
+    with pytest.raises(ValueError, match="need 2 <= n_intervals <= max_intervals, got 1, 2"):
         TrajectoryOptimizer(TrajOptConfig(n_intervals=1, max_intervals=2))
     with pytest.raises(ValueError):
         TrajectoryOptimizer(TrajOptConfig(n_intervals=4, max_intervals=2))
