@@ -190,9 +190,14 @@ def test_the_semantic_detector_drops_a_near_target_the_facing_view_does_not_show
 
 
 # -- the frontier agent ----------------------------------------------------------------------
+CORRIDOR = (3.0, -2.0)
+"""Where the corridor's axis starts (world x, y): off the origin, so that every distance and
+bearing is taken from the robot's own place."""
+
+
 def corridor(length: float) -> OccupancyMap:
     """A map at 5 cm: free floor from x = -1 to x = `length` between walls at y = +-0.6,
-    unknown beyond x = `length` (the frontier there)."""
+    unknown beyond x = `length` (the frontier there), all shifted by CORRIDOR."""
     res = 0.05
     state = np.full((60, 200), -1, np.int8)  # y from -1.5, x from -2
     x = np.arange(200) * res - 2.0 + res / 2
@@ -201,12 +206,12 @@ def corridor(length: float) -> OccupancyMap:
     state[inside] = 0
     state[(np.abs(np.abs(y) - 0.65) < 0.05)[:, None] & (x[None, :] < length)] = 1
     state[:, (x > -1.1) & (x < -1.0)] = 1
-    return OccupancyMap.from_layout(state, (-2.0, -1.5))
+    return OccupancyMap.from_layout(state, (CORRIDOR[0] - 2.0, CORRIDOR[1] - 1.5))
 
 
 @pytest.mark.parametrize("length, yaw", [(5.0, 0.0), (5.0, math.pi / 2), (1.2, -0.4)])
 def test_frontier_goes_towards_the_nearest_frontier_at_most_max_step(length, yaw):
-    stack = ReportingStack(pose=Pose2D(0.0, 0.0, yaw))
+    stack = ReportingStack(pose=Pose2D(*CORRIDOR, yaw))
     stack.occupancy = corridor(length)
     rec = frontier_agent(stack).step()
     (a,) = stack.actions
@@ -216,7 +221,7 @@ def test_frontier_goes_towards_the_nearest_frontier_at_most_max_step(length, yaw
 
 
 def test_frontier_max_step_is_its_config():
-    stack = ReportingStack(pose=Pose2D(0.0, 0.0, 0.0))
+    stack = ReportingStack(pose=Pose2D(*CORRIDOR, 0.0))
     stack.occupancy = corridor(5.0)
     frontier_agent(stack, max_step=0.9).step()
     assert stack.actions[0].r == pytest.approx(0.9)
