@@ -218,7 +218,9 @@ def test_rk4_follows_an_arc_at_constant_speed_and_turn_rate():
 
 # -- the reference timing ----------------------------------------------------------------------
 def test_a_straight_reference_is_the_trapezoid_of_the_limits():
-    """2 m from rest to rest at v_max 0.5, accel 1: 0.5 s up, 3.5 s cruise, 0.5 s down."""
+    """2 m from rest to rest at v_max 0.5, accel 1: 0.5 s up, 3.5 s cruise, 0.5 s down; at
+    accel 0.5: 1 s up (0.25 m), 3 s cruise, 1 s down."""
+    assert time_parametrize(np.array([[0.0, 0.0], [2.0, 0.0]]), 0.0, 0.0, 0.5, 1.5, 0.5)[0][-1] == pytest.approx(5.0)
     ts, xy, yaw = time_parametrize(np.array([[0.0, 0.0], [2.0, 0.0]]), 0.0, 0.0, 0.5, 1.5, 1.0)
     assert ts[0] == 0.0 and ts[-1] == pytest.approx(4.5) and np.all(np.diff(ts) > 0)
     assert xy[0] == pytest.approx([0.0, 0.0]) and xy[-1] == pytest.approx([2.0, 0.0])
@@ -238,10 +240,11 @@ def test_the_start_speed_is_kept_within_zero_and_v_max(v0, total):
     assert ts[-1] == pytest.approx(total, abs=0.01)
 
 
-def test_a_short_reference_never_reaches_v_max():
-    """0.1 m with accel 1: a triangle, 2 sqrt(d / a)."""
-    ts, _, _ = time_parametrize(np.array([[0.0, 0.0], [0.1, 0.0]]), 0.0, 0.0, 0.5, 1.5, 1.0)
-    assert ts[-1] == pytest.approx(2 * math.sqrt(0.1), abs=0.01)
+@pytest.mark.parametrize("accel", [1.0, 0.5])
+def test_a_short_reference_never_reaches_v_max(accel):
+    """0.1 m: a triangle, 2 sqrt(d / a)."""
+    ts, _, _ = time_parametrize(np.array([[0.0, 0.0], [0.1, 0.0]]), 0.0, 0.0, 0.5, 1.5, accel)
+    assert ts[-1] == pytest.approx(2 * math.sqrt(0.1 / accel), abs=0.01)
 
 
 def test_the_first_turn_goes_the_short_way_and_headings_stay_continuous():
@@ -250,6 +253,7 @@ def test_the_first_turn_goes_the_short_way_and_headings_stay_continuous():
     a = -3.0
     p = np.array([[0.0, 0.0], [math.cos(a), math.sin(a)], [math.cos(a) - 1.0, math.sin(a) + 0.05]])
     ts, xy, yaw = time_parametrize(p, 3.0, 0.0, 0.5, 1.5, 1.0)
+    assert ts[0] == 0.0 and np.all(np.diff(ts) > 0)
     w_c = 0.6 * 1.5
     assert yaw[1] == pytest.approx(3.0 + (2 * math.pi - 6.0)) and ts[1] == pytest.approx((2 * math.pi - 6.0) / w_c)
     assert np.allclose(xy[0], xy[1])  # the turn is in place
@@ -257,10 +261,12 @@ def test_the_first_turn_goes_the_short_way_and_headings_stay_continuous():
     assert yaw[-1] == pytest.approx(math.pi - math.atan2(0.05, 1.0) + 2 * math.pi * 0, abs=0.01)
 
 
-def test_a_corner_is_taken_at_the_turning_rate():
-    """A 90 degree corner: the heading changes inside one spacing piece at no more than
+@pytest.mark.parametrize("corner_deg", [90.0, 45.0, 20.0])
+def test_a_corner_is_taken_at_the_turning_rate(corner_deg):
+    """A corner: the heading changes inside one spacing piece at no more than
     turn_fraction x omega_max."""
-    p = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    a = math.radians(corner_deg)
+    p = np.array([[0.0, 0.0], [1.0, 0.0], [1.0 + math.cos(a), math.sin(a)]])
     for frac in (0.6, 0.3):
         ts, xy, yaw = time_parametrize(p, 0.0, 0.0, 0.5, 1.5, 1.0, turn_fraction=frac)
         rate = np.abs(np.diff(yaw)) / np.maximum(np.diff(ts), 1e-12)
@@ -268,7 +274,7 @@ def test_a_corner_is_taken_at_the_turning_rate():
         k = int(np.argmax(np.abs(np.diff(yaw))))
         assert np.hypot(*(xy[k + 1] - xy[k])) <= 0.05 + 1e-9  # while creeping one piece
     slow = time_parametrize(p, 0.0, 0.0, 0.5, 1.5, 1.0, turn_fraction=0.3)[0][-1]
-    assert slow > time_parametrize(p, 0.0, 0.0, 0.5, 1.5, 1.0, turn_fraction=0.6)[0][-1] + (math.pi / 2) / 0.9
+    assert slow > time_parametrize(p, 0.0, 0.0, 0.5, 1.5, 1.0, turn_fraction=0.6)[0][-1] + a / 0.9
 
 
 def test_the_spacing_sets_the_reference_points():
