@@ -282,3 +282,22 @@ def test_the_episodes_wall_time_is_its_own_duration():
     trace = run_episode(ScriptedAgent(stop_at=1), object(), "bed")
     outer = time.perf_counter() - t0
     assert 0.0 < trace.wall_s <= outer
+
+
+def test_reachable_asks_the_built_executor_at_the_ekf_pose():
+    """NavStack.reachable is the executor's: with the optimising executor a wall seen 2 m ahead
+    walls off nothing in front of it but the far side of a sealed box is refused; the naive
+    executor says yes to everything."""
+    robot = PanoramaRobot(Pose2D(0.0, 0.0, 0.0))
+    stack = StackConfig().build(robot, first_step(Pose2D(0.0, 0.0, 0.0)))
+    stack.observe()
+    occ = stack.occupancy
+    assert stack.reachable([(1.0, 0.0), (1.0, 1.0)]).tolist() == [True, True]
+    i, j = occ.to_cell(-3.0, 3.0)
+    state = occ.state.copy()
+    state[i - 30:i + 31, j - 30:j + 31] = OCCUPIED
+    state[i - 29:i + 30, j - 29:j + 30] = FREE  # a sealed box around (-3, 3), 3 m across (beyond the snap radius)
+    stack.occupancy = stack.executor.occupancy = type(occ).from_layout(state, occ.origin)
+    assert stack.reachable([(-3.0, 3.0), (1.0, 0.0)]).tolist() == [False, True]
+    naive = StackConfig(executor="naive").build(robot, first_step(Pose2D(0.0, 0.0, 0.0)))
+    assert naive.reachable([(-3.0, 3.0)]).tolist() == [True]
