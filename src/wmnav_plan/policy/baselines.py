@@ -33,7 +33,7 @@ from wmnav_plan.vlm.parsing import FALLBACK_MOVE
 from .detect import DETECTORS, DetectorConfig, locate_in_view, semantic_views, sighting_blind_range, vlm_locate
 from .frontier import nearest_frontier
 from .markers import draw_markers
-from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, facing_view, in_success_region
+from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, facing_view, in_success_region, in_view
 from .proposer import ActionProposer, ProposerConfig
 from .records import StepRecord, StopReason, summarise_execution
 from .stack import NavStack
@@ -324,9 +324,8 @@ class VLMnavAgent(_Base):
         self._end_approach(pose)
         target = self.goals.target
         half_fov = 0.5 * math.radians(view.spec.hfov_deg)
-        looking = target is not None and \
-            math.hypot(target.point[0] - pose.x, target.point[1] - pose.y) <= self.goals.look_distance(target) and \
-            abs(wrap_angle(math.atan2(target.point[1] - pose.y, target.point[0] - pose.x) - pose.yaw - view.yaw_offset)) <= half_fov
+        looking = target is not None and in_view(target.point, pose, view.yaw_offset, half_fov,
+                                                 self.goals.look_distance(target))
         if self.detector == "semantic":
             xy = locate_in_view(view, pose, self.goal, self.semantic)
             rec.goal_views = [0] if xy is not None else []

@@ -206,7 +206,7 @@ class GoalMemory:
         """Drop the clusters inside a view (robot at `pose`, view at robot-frame `bearing`,
         half field of view and range in radians/metres) that the VLM did not confirm;
         returns how many were dropped."""
-        gone = [c for c in self.clusters if _in_view(c.point, pose, bearing, half_fov, max_range)]
+        gone = [c for c in self.clusters if in_view(c.point, pose, bearing, half_fov, max_range)]
         for c in gone:
             self.drop(c)
         return len(gone)
@@ -218,7 +218,7 @@ class GoalMemory:
     def given_up_in_view(self, pose: Pose2D, bearing: float, half_fov: float, max_range: float) -> bool:
         """Whether a given-up cluster lies inside a view (as reject_in_view): a goal seen that
         way is probably the one out of reach."""
-        return any(_in_view(p, pose, bearing, half_fov, max_range) for p in self.given_up)
+        return any(in_view(p, pose, bearing, half_fov, max_range) for p in self.given_up)
 
     def approach_ended(self, cluster_id: int | None, start_distance: float, pose: Pose2D) -> None:
         """Judge the approach to `cluster_id` that started `start_distance` from it and ended
@@ -241,7 +241,9 @@ class GoalMemory:
         return False
 
 
-def _in_view(point: tuple[float, float], pose: Pose2D, bearing: float, half_fov: float, max_range: float) -> bool:
+def in_view(point: tuple[float, float], pose: Pose2D, bearing: float, half_fov: float, max_range: float) -> bool:
+    """World `point` is within `max_range` of `pose` and within `half_fov` of the view at
+    robot-frame `bearing` (radians)."""
     d = math.hypot(point[0] - pose.x, point[1] - pose.y)
     a = wrap_angle(math.atan2(point[1] - pose.y, point[0] - pose.x) - pose.yaw - bearing)
     return d <= max_range and abs(a) <= half_fov
