@@ -45,14 +45,19 @@ def test_camera_axes_geometry():
     assert rot[:, 1][2] < 0                         # image down points down
 
 
+@pytest.mark.parametrize("scale", [1, 2])
 @pytest.mark.parametrize("pose", POSES)
-def test_depth_matches_ray_casts(scene, pose):
+def test_depth_matches_ray_casts(scene, pose, scale):
+    """Rendered depth against ray casts through the pixel centres, at the camera's size and
+    rendered at half of it (`render(scale=2)`: its own projection, not a downsampling)."""
     client, world, cam = scene
-    view = cam.render(*pose)
-    eye, rot = camera_axes(*pose, SPEC)
-    uu, vv = np.meshgrid(np.linspace(4, SPEC.width - 5, 13), np.linspace(4, SPEC.height - 5, 11))
+    spec = SPEC.scaled(scale)
+    view = cam.render(*pose, scale=scale)
+    assert view.spec == spec and view.depth.shape == (spec.height, spec.width)
+    eye, rot = camera_axes(*pose, spec)
+    uu, vv = np.meshgrid(np.linspace(4, spec.width - 5, 13), np.linspace(4, spec.height - 5, 11))
     u, v = uu.ravel().round().astype(int), vv.ravel().round().astype(int)
-    dirs = pixel_rays(SPEC, u, v) @ rot.T
+    dirs = pixel_rays(spec, u, v) @ rot.T
     ends = eye + dirs * (20.0 / np.linalg.norm(dirs, axis=1, keepdims=True))
     hits = p.rayTestBatch([eye.tolist()] * len(u), ends.tolist(), physicsClientId=client)
     checked = 0
@@ -60,7 +65,7 @@ def test_depth_matches_ray_casts(scene, pose):
         if h[0] < 0:
             continue                      # nothing to hit (e.g. the ceiling, which is visual only)
         z_ray = float((np.asarray(h[3]) - eye) @ rot[:, 2])
-        if not SPEC.min_depth + 0.05 < z_ray < SPEC.max_depth - 0.05:
+        if not spec.min_depth + 0.05 < z_ray < spec.max_depth - 0.05:
             continue
         d = float(view.depth[v[k], u[k]])
         # pixel edges can straddle a depth step: compare with the nearest of the 3x3 neighbourhood
@@ -192,6 +197,14 @@ def test_egl_renderer_agrees_with_tiny():
         with SimEnv(SimConfig(renderer=r, camera=SPEC)) as env:
             env.reset(demo_house(), start=POSES[1])
             views[r] = env.capture()
+            views[r + "2"] = env.capture(0.0, 2)
+    for r in ("tiny", "egl"):  # rendered at half the size: the full view's pixels at block centres
+        full, half = views[r], views[r + "2"]
+        assert half.spec == SPEC.scaled(2)
+        block = full.depth.reshape(SPEC.height // 2, 2, SPEC.width // 2, 2)
+        smooth = (block.max(axis=(1, 3)) - block.min(axis=(1, 3)) < 0.05) & (half.depth < SPEC.max_depth)
+        assert smooth.mean() > 0.8
+        assert np.median(np.abs(half.depth[smooth] - block.mean(axis=(1, 3))[smooth])) < 0.01
     a, b = views["tiny"], views["egl"]
     assert b.rgb.dtype == np.uint8 and b.depth.dtype == np.float32
     assert np.mean(a.semantic == b.semantic) > 0.97

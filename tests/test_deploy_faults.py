@@ -231,3 +231,51 @@ def test_bad_addresses_exit_2(capsys):
     assert main(["base", "--bind", "tcp://127.0.0.1:99999"]) == 2
     err = capsys.readouterr().err
     assert "tcp://HOST:PORT" in err and "port must be" in err
+
+
+@slow
+def test_capture_at_a_scale_and_a_bad_scale_refused(base):
+    """`capture(yaw, scale)` through the link: the base renders the view at 1/scale of the
+    camera's resolution (the full view's depth at block centres); a scale that does not divide
+    the image is answered with a malformed-request error, and the base keeps serving."""
+    robot = _brain(base.port)
+    c = Client(base.port)
+    try:
+        full = robot.capture(0.0)
+        half = robot.capture(0.0, 2)
+        err = c.request("capture", yaw_offset=0.0, scale=7)
+        again = robot.capture(0.0, 2)
+    finally:
+        robot.close()
+        c.close()
+    spec = robot.camera
+    assert half.spec == spec.scaled(2) and half.depth.shape == (spec.height // 2, spec.width // 2)
+    block = full.depth.reshape(spec.height // 2, 2, spec.width // 2, 2)
+    smooth = (block.max(axis=(1, 3)) - block.min(axis=(1, 3)) < 0.05) & (half.depth < spec.max_depth)
+    assert smooth.mean() > 0.5
+    assert np.median(np.abs(half.depth[smooth] - block.mean(axis=(1, 3))[smooth])) < 0.02
+    assert err.type == "error" and err["code"] == "malformed" and "scale" in err["message"]
+    assert again.depth.shape == half.depth.shape
+
+
+def test_brain_downscales_a_full_size_answer_to_a_scaled_capture():
+    """A base that ignores `scale` (an older one) answers at full size: the brain's capture
+    still returns the view at the asked scale, and asks with the scale field only above 1."""
+    from wmnav_plan.interfaces import CameraSpec
+
+    spec = CameraSpec(width=64, height=48)
+    depth = np.arange(48 * 64, dtype=np.float32).reshape(48, 64) / 1000.0
+    asked: list[dict] = []
+
+    def answer(type_, fields, expect):
+        asked.append(dict(fields))
+        buffers = {"rgb": np.zeros((48, 64, 3), np.uint8), "depth": depth}
+        return schema.Message("view", {"req": 1, "yaw_offset": fields["yaw_offset"], "stamp": 0.0, "labels": {}}, buffers)
+
+    robot = LinkRobot.__new__(LinkRobot)  # no link: only the capture logic is under test
+    robot.camera = spec
+    robot._camera_request = answer
+    v = robot.capture(0.25, 2)
+    assert v.spec == spec.scaled(2) and v.depth[5, 7] == depth[11, 15] and v.yaw_offset == 0.25
+    assert robot.capture(0.0).spec == spec
+    assert asked == [{"yaw_offset": 0.25, "scale": 2}, {"yaw_offset": 0.0}]

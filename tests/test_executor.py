@@ -62,7 +62,7 @@ class KinematicRobot:
         odo = Odometry(dt, (v * dt, 0.0, w * dt), v, w)
         return StepResult(self.t, odo, fix, contacts)
 
-    def capture(self, yaw_offset: float = 0.0):
+    def capture(self, yaw_offset: float = 0.0, scale: int = 1):
         raise RuntimeError("this fake robot has no camera")
 
     def capture_panorama(self):
@@ -289,12 +289,14 @@ class SeeingRobot(KinematicRobot):
         super().__init__(pose)
         self.scene = scene
         self.captures = 0
+        self.scales: list[int] = []
 
-    def capture(self, yaw_offset: float = 0.0):
+    def capture(self, yaw_offset: float = 0.0, scale: int = 1):
         from test_occupancy import view_of
 
         self.captures += 1
-        return view_of(self.scene, SMALL, self.pose, yaw_offset)
+        self.scales.append(scale)
+        return view_of(self.scene, self.camera.scaled(scale), self.pose, yaw_offset)
 
 
 @pytest.mark.parametrize("prior", ["free", "unknown"])
@@ -326,6 +328,29 @@ def test_look_ahead_sees_an_unmapped_box_and_replans_around_it(prior):
     assert not np.any((xs > box[0] - 0.1) & (xs < box[2] + 0.1) & (np.abs(ys) < box[3] + 0.1))
     front = [occ.state[occ.to_cell(x, 0.0)] for x in np.arange(1.7, 2.0, occ.resolution)]
     assert 1 in front  # the box's front face is on the map now
+
+
+def test_look_ahead_asks_for_the_maps_resolution_and_still_sees_the_box():
+    """With the map's default stride (2 at 320 x 240) the look-ahead asks the camera for a
+    view at half the resolution (`OccupancyConfig.capture_scale`), not the full one: the box
+    on the straight line is still mapped from it and the replan goes round it."""
+    from test_occupancy import Scene
+
+    box = (1.8, -0.4, 2.2, 0.4, 1.0)
+    robot = SeeingRobot(Pose2D(0.0, 0.0, 0.0), Scene(room=None, boxes=[box]))
+    robot.camera = CameraSpec(width=320, height=240)
+    ekf = PoseEKF()
+    ekf.reset(robot.pose, 0.01, 0.01)
+    occ = OccupancyMap.from_layout(np.full((200, 200), -1, dtype=np.int8), (-5.0, -5.0), OccupancyConfig())
+    ex = OptimisingExecutor(Driver(robot, ekf), occ, ExecutorConfig(recheck_s=0.5))
+    rep = ex.execute(PolarAction(3.5, 0.0))
+    assert rep.reached, (rep.reason, rep.detail)
+    assert robot.captures >= 1 and set(robot.scales) == {2}
+    last = rep.planned_paths[-1]
+    inside = (last[:, 0] > box[0]) & (last[:, 0] < box[2]) & (last[:, 1] > box[1]) & (last[:, 1] < box[3])
+    assert rep.replans >= 1 and not inside.any()
+    front = [occ.state[occ.to_cell(x, 0.0)] for x in np.arange(1.7, 2.0, occ.resolution)]
+    assert 1 in front
 
 
 # -- pybullet ----------------------------------------------------------------------------
@@ -376,7 +401,7 @@ class CountingRobot(KinematicRobot):
         super().__init__(pose)
         self.captures = 0
 
-    def capture(self, yaw_offset: float = 0.0):
+    def capture(self, yaw_offset: float = 0.0, scale: int = 1):
         self.captures += 1
         raise RuntimeError("this fake robot has no camera")
 

@@ -362,6 +362,62 @@ def test_full_size_camera_with_default_stride():
     assert np.sum(known & (m.state != UNKNOWN) & (m.state != m1.state)) <= 0.002 * known.sum()
 
 
+def test_capture_scale_gives_the_strided_rays_from_a_smaller_view():
+    """`capture_scale` is the default stride where it divides the image (2 at 320 x 240, 4 at
+    640 x 480), 1 with an explicit stride or a size it does not divide; a view rendered at
+    that scale (stride 1 itself) makes nearly the map the full view makes at its stride."""
+    cfg = OccupancyConfig()
+    assert cfg.capture_scale(CameraSpec(width=320, height=240)) == 2
+    assert cfg.capture_scale(CameraSpec()) == 4
+    assert cfg.capture_scale(SMALL) == 1
+    assert cfg.capture_scale(CameraSpec(width=321, height=240)) == 1
+    assert OccupancyConfig(stride=2).capture_scale(CameraSpec()) == 1
+    for spec in (CameraSpec(), CameraSpec(width=320, height=240)):
+        k = cfg.capture_scale(spec)
+        small = spec.scaled(k)
+        assert cfg.stride_for(small) == 1
+        pose = Pose2D(0.0, 0.0, 0.0)
+        every, strided, scaled = omap(), OccupancyMap(), OccupancyMap()  # omap: every pixel
+        every.integrate(view_of(ROOM, spec, pose), pose)
+        strided.integrate(view_of(ROOM, spec, pose), pose)
+        scaled.integrate(view_of(ROOM, small, pose), pose)
+        known = every.state != UNKNOWN
+        for m in (strided, scaled):  # against every pixel, the smaller view as good as the stride
+            assert np.mean(m.state[known] != every.state[known]) < 0.02, spec
+            assert not np.any((every.state == FREE) & (m.state == OCCUPIED))
+            assert np.sum((every.state == OCCUPIED) & (m.state == FREE)) <= 0.003 * known.sum()
+
+
+def test_scaled_spec_and_downscaled_view_keep_the_geometry():
+    """CameraSpec.scaled keeps the field of view; a scaled pixel's ray is the ray through the
+    centre of its block of full pixels; downscaled samples one pixel per block and keeps only
+    the labels still present."""
+    from wmnav_plan.interfaces import SemanticLabel
+
+    spec = CameraSpec(width=320, height=240)
+    s2, s4 = spec.scaled(2), spec.scaled(4)
+    assert (s2.width, s2.height, s2.hfov_deg) == (160, 120, spec.hfov_deg) and spec.scaled(1) is spec
+    assert s2.vfov_deg == pytest.approx(spec.vfov_deg)
+    for k, s in ((2, s2), (4, s4)):
+        u, v = 17, 33
+        centre_u, centre_v = k * u + (k - 1) / 2, k * v + (k - 1) / 2
+        assert (u - s.cx) / s.fx == pytest.approx((centre_u - spec.cx) / spec.fx)
+        assert (v - s.cy) / s.fx == pytest.approx((centre_v - spec.cy) / spec.fx)
+    for bad in (0, -2, 3, 7, 2.5):
+        with pytest.raises(ValueError, match="scale"):
+            spec.scaled(bad)
+    depth = np.arange(240 * 320, dtype=np.float32).reshape(240, 320)
+    sem = np.zeros((240, 320), np.int32)
+    sem[0:2, 0:2] = 5  # a label only in pixels the sampling skips at scale 2: (1, 1) is kept
+    sem[0, 0] = 7
+    view = CameraView(np.zeros((240, 320, 3), np.uint8), depth, 0.3, spec, sem,
+                      {5: SemanticLabel("object"), 7: SemanticLabel("chair")})
+    small = view.downscaled(2)
+    assert small.spec == s2 and small.depth.shape == (120, 160) and small.rgb.shape == (120, 160, 3)
+    assert small.depth[3, 4] == depth[7, 9] and small.yaw_offset == 0.3
+    assert set(small.labels) == {5} and view.downscaled(1) is view
+
+
 def test_panorama_view_offset_and_size_limit():
     m = omap()
     pose = Pose2D(0.5, 0.0, -math.pi / 2)  # the robot faces -y; a view turned by pi faces +y

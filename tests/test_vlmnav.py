@@ -25,8 +25,8 @@ class ForwardStack(FakeStack):
         self.robot = self
         self.wall = wall
 
-    def capture(self, yaw_offset: float):
-        assert yaw_offset == 0.0  # VLMnav looks ahead only
+    def capture(self, yaw_offset: float, scale: int = 1):
+        assert yaw_offset == 0.0 and scale == 1  # VLMnav looks ahead only, at full size
         return make_view(SPEC, 0.0, **({} if self.wall is None else {"boxes": (wall_box(0.0, self.wall),)}))
 
 

@@ -253,11 +253,12 @@ class SimEnv:
         left, right = self._require()[0].wheel_velocities()
         return float(left), float(right)
 
-    def capture(self, yaw_offset: float = 0.0) -> CameraView:
-        """One RGB-D + semantic view at yaw_offset radians (CCW) from the current heading."""
+    def capture(self, yaw_offset: float = 0.0, scale: int = 1) -> CameraView:
+        """One RGB-D + semantic view at yaw_offset radians (CCW) from the current heading,
+        rendered at `camera.scaled(scale)`."""
         robot, _, cam = self._require()
         pose = robot.pose()
-        return cam.render(pose.x, pose.y, pose.yaw, yaw_offset)
+        return cam.render(pose.x, pose.y, pose.yaw, yaw_offset, scale)
 
     def capture_panorama(self) -> Panorama:
         """The six views at PANORAMA_HEADINGS_DEG from the current heading, rendered as a

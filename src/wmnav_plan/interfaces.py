@@ -15,7 +15,7 @@ reports is a noisy fix, and its motion is wheel odometry.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -73,6 +73,16 @@ class CameraSpec:
             return 0.0
         return (z - self.height_m) / math.tan(top) if top > 0 else math.inf
 
+    def scaled(self, scale: int) -> CameraSpec:
+        """The same camera at 1/`scale` of the resolution in each axis (same field of view and
+        pose): pixel (u, v) of the scaled image is the centre of the full image's
+        `scale` x `scale` block (scale*u .. scale*u + scale - 1, same for v); the width and
+        height must be multiples of `scale`. Raises ValueError otherwise."""
+        k = int(scale)
+        if k < 1 or k != scale or self.width % k or self.height % k:
+            raise ValueError(f"scale must be a positive integer dividing {self.width}x{self.height}, got {scale!r}")
+        return self if k == 1 else replace(self, width=self.width // k, height=self.height // k)
+
     @property
     def cx(self) -> float:
         return (self.width - 1) / 2.0
@@ -109,6 +119,25 @@ class CameraView:
     """int32 (H, W) label ids, keys of `labels`; 0 = nothing (background)."""
     labels: dict[int, SemanticLabel] = field(default_factory=dict)
     """Meaning of each label id present in `semantic`."""
+
+    def downscaled(self, scale: int) -> CameraView:
+        """This view at `spec.scaled(scale)`, for a camera that cannot capture smaller: each
+        image keeps one pixel per `scale` x `scale` block (the block's pixel at offset
+        scale // 2 in each axis: its centre for odd scale, half a full pixel off it for even
+        scale); depth and labels are sampled, not averaged, so no depth is invented between
+        two surfaces. The view itself when scale is 1."""
+        spec = self.spec.scaled(scale)
+        if spec is self.spec:
+            return self
+        k, o = int(scale), int(scale) // 2
+
+        def sub(a: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(a[o::k, o::k][: spec.height, : spec.width])
+
+        sem = None if self.semantic is None else sub(self.semantic)
+        present = set() if sem is None else set(np.unique(sem).tolist())
+        labels = {i: lab for i, lab in self.labels.items() if sem is None or i in present}
+        return CameraView(sub(self.rgb), sub(self.depth), self.yaw_offset, spec, sem, labels)
 
 
 @dataclass
@@ -200,8 +229,11 @@ class Robot(Protocol):
         RobotInterrupted (a real-time robot whose motion was cut short)."""
         ...
 
-    def capture(self, yaw_offset: float = 0.0) -> CameraView:
-        """One RGB-D view at `yaw_offset` radians from the current heading."""
+    def capture(self, yaw_offset: float = 0.0, scale: int = 1) -> CameraView:
+        """One RGB-D view at `yaw_offset` radians from the current heading, at
+        `camera.scaled(scale)` (a consumer that needs fewer pixels, like the map's look-ahead
+        while driving, asks for them; a camera that cannot capture smaller returns its full
+        view's `downscaled(scale)`)."""
         ...
 
     def capture_panorama(self) -> Panorama:

@@ -165,29 +165,37 @@ class Camera:
         self.spec = spec
         self.render_config = render
         self.labels = labels
-        proj = list(p.computeProjectionMatrixFOV(fov=spec.vfov_deg, aspect=spec.width / spec.height,
-                                                 nearVal=render.near, farVal=render.far, physicsClientId=client))
-        if render.renderer != "egl":
-            # TinyRenderer samples pixel corners, not centres: measured against ray casts, its
-            # pixel (u, v) showed the ray through (u - 0.5, v + 0.5). Shift the frustum by half a
-            # pixel (NDC 1/W, 1/H; column-major entries (0, 2) and (1, 2)) so that pixel centres
-            # follow the CameraSpec convention. EGL already does (measured offset 0).
-            proj[8] += 1.0 / spec.width
-            proj[9] += 1.0 / spec.height
-        self._proj = proj
         self._renderer = p.ER_BULLET_HARDWARE_OPENGL if render.renderer == "egl" else p.ER_TINY_RENDERER
+        self._projections: dict[CameraSpec, list[float]] = {}
+
+    def projection(self, spec: CameraSpec) -> list[float]:
+        """The OpenGL projection matrix (column-major) of `spec` (this camera or a scaled copy)."""
+        if spec not in self._projections:
+            render = self.render_config
+            proj = list(p.computeProjectionMatrixFOV(fov=spec.vfov_deg, aspect=spec.width / spec.height,
+                                                     nearVal=render.near, farVal=render.far, physicsClientId=self.client))
+            if render.renderer != "egl":
+                # TinyRenderer samples pixel corners, not centres: measured against ray casts, its
+                # pixel (u, v) showed the ray through (u - 0.5, v + 0.5). Shift the frustum by half a
+                # pixel (NDC 1/W, 1/H; column-major entries (0, 2) and (1, 2)) so that pixel centres
+                # follow the CameraSpec convention. EGL already does (measured offset 0).
+                proj[8] += 1.0 / spec.width
+                proj[9] += 1.0 / spec.height
+            self._projections[spec] = proj
+        return self._projections[spec]
 
     def view_matrix(self, x: float, y: float, yaw: float) -> list[float]:
         eye, rot = camera_axes(x, y, yaw, self.spec)
         return p.computeViewMatrix(eye.tolist(), (eye + rot[:, 2]).tolist(), (-rot[:, 1]).tolist(),
                                    physicsClientId=self.client)
 
-    def render(self, x: float, y: float, yaw: float, yaw_offset: float = 0.0) -> CameraView:
-        """A view from robot pose (x, y, yaw) (world metres/radians) turned by yaw_offset."""
-        s, rc = self.spec, self.render_config
+    def render(self, x: float, y: float, yaw: float, yaw_offset: float = 0.0, scale: int = 1) -> CameraView:
+        """A view from robot pose (x, y, yaw) (world metres/radians) turned by yaw_offset, at
+        `spec.scaled(scale)` (rendered at that size, not downsampled)."""
+        s, rc = self.spec.scaled(scale), self.render_config
         with quiet_native_output() if self._renderer == p.ER_BULLET_HARDWARE_OPENGL else contextlib.nullcontext():
             _, _, rgba, zbuf, seg = p.getCameraImage(
-                s.width, s.height, self.view_matrix(x, y, yaw + yaw_offset), self._proj, shadow=0,
+                s.width, s.height, self.view_matrix(x, y, yaw + yaw_offset), self.projection(s), shadow=0,
                 lightDirection=list(rc.light_direction), renderer=self._renderer, physicsClientId=self.client)
         rgb = np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(s.height, s.width, 4)[:, :, :3])
         z = np.asarray(zbuf, dtype=np.float64).reshape(s.height, s.width)

@@ -238,8 +238,11 @@ class OptimisingExecutor:
         rep.recoveries.append("rotate")
 
     def _look(self, rep: ExecutionReport) -> None:
+        """Capture the forward view, for the map only (so at the map's `capture_scale`), and
+        integrate it."""
+        robot = self.driver.robot
         try:
-            view = self.driver.robot.capture(0.0)
+            view = robot.capture(0.0, self.occupancy.config.capture_scale(robot.camera))
         except Exception as e:  # a camera failure must not end the execution
             rep.detail += f" capture failed: {e};"
             return

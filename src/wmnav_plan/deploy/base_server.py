@@ -91,8 +91,10 @@ class BaseHardware(Protocol):
         """Contacts (bumper events) since start."""
         ...
 
-    def capture(self, yaw_offset: float) -> CameraView:
-        """One view at yaw_offset (radians) from the current heading."""
+    def capture(self, yaw_offset: float, scale: int = 1) -> CameraView:
+        """One view at yaw_offset (radians) from the current heading, at
+        `camera.scaled(scale)`; a camera that cannot capture smaller returns its full view
+        (the server downscales it). Only called with `scale` when it is above 1."""
         ...
 
     def truth(self) -> Pose2D | None:
@@ -137,6 +139,8 @@ class _CameraJob:
     kind: str
     """"view", "rig" or "spin"."""
     yaw_offset: float = 0.0
+    scale: int = 1
+    """"view": the requested 1/scale of the camera's resolution."""
     views: list[CameraView] = field(default_factory=list)
     stamp: float = 0.0
     start_yaw: float = 0.0
@@ -310,7 +314,13 @@ class BaseServer:
                 "camera": schema.spec_to_dict(self.hw.camera), "episode": self.hw.episode(),
                 "panorama": self.config.panorama, "odometry_hz": 1.0 / self.config.period_s})
         elif t == "capture":
-            self._jobs.append(_CameraJob(peer, msg["req"], "view", float(msg["yaw_offset"])))
+            scale = msg.get("scale", 1)
+            try:
+                self.hw.camera.scaled(scale)
+            except (TypeError, ValueError) as e:
+                self._reply(peer, "error", {"req": msg["req"], "code": "malformed", "message": f"capture: {e}"[:200]})
+                return
+            self._jobs.append(_CameraJob(peer, msg["req"], "view", float(msg["yaw_offset"]), int(scale)))
         elif t == "panorama":
             self._jobs.append(_CameraJob(peer, msg["req"], self.config.panorama))
         elif t == "estop":
@@ -415,7 +425,7 @@ class BaseServer:
         job = self._job
         try:
             if job.kind == "view":
-                view = self._render(job.yaw_offset)
+                view = self._render(job.yaw_offset, job.scale)
                 self._reply(job.peer, "view", {"req": job.req, "stamp": job.stamp, **schema.view_fields(view)},
                             schema.view_buffers(view))
                 self._job = None
@@ -431,9 +441,12 @@ class BaseServer:
             self._fail_job(job, f"camera failed: {type(e).__name__}: {e}")
             self._job = None
 
-    def _render(self, yaw_offset: float) -> CameraView:
+    def _render(self, yaw_offset: float, scale: int = 1) -> CameraView:
         self.renders += 1
-        return self.hw.capture(yaw_offset)
+        if scale == 1:
+            return self.hw.capture(yaw_offset)
+        view = self.hw.capture(yaw_offset, scale)
+        return view.downscaled(scale) if view.spec == self.hw.camera else view
 
     def _fail_job(self, job: _CameraJob, why: str) -> None:
         self._reply(job.peer, "error", {"req": job.req, "code": "camera", "message": why[:200]})

@@ -250,9 +250,17 @@ class LinkRobot:
         assert result is not None
         return result
 
-    def capture(self, yaw_offset: float = 0.0) -> CameraView:
-        msg = self._camera_request("capture", {"yaw_offset": float(yaw_offset)}, "view")
-        return schema.view_from(msg.header, msg.buffers, self.camera)
+    def capture(self, yaw_offset: float = 0.0, scale: int = 1) -> CameraView:
+        spec = self.camera.scaled(scale)
+        fields: dict = {"yaw_offset": float(yaw_offset)}
+        if scale != 1:
+            fields["scale"] = int(scale)
+        msg = self._camera_request("capture", fields, "view")
+        depth = msg.buffers.get("depth")
+        if scale != 1 and depth is not None and depth.shape == (self.camera.height, self.camera.width):
+            # a base that does not know `scale` answers at full size
+            return schema.view_from(msg.header, msg.buffers, self.camera).downscaled(scale)
+        return schema.view_from(msg.header, msg.buffers, spec)
 
     def capture_panorama(self) -> Panorama:
         msg = self._camera_request("panorama", {}, "pano")

@@ -82,8 +82,8 @@ class SimBase:
     def contacts(self) -> int:
         return self.env.contact_count
 
-    def capture(self, yaw_offset: float) -> CameraView:
-        return self.env.capture(yaw_offset)
+    def capture(self, yaw_offset: float, scale: int = 1) -> CameraView:
+        return self.env.capture(yaw_offset, scale)
 
     def truth(self) -> Pose2D:
         return self.env.ground_truth_pose()

@@ -121,6 +121,16 @@ class OccupancyConfig:
             return self.stride
         return max(1, round(self.ray_spacing * spec.fx / self.max_range))
 
+    def capture_scale(self, spec: CameraSpec) -> int:
+        """The resolution divisor of views taken for this map alone (the look-ahead while
+        driving; see `Robot.capture`): with stride 0, `stride_for(spec)` when it divides the
+        image, so that the smaller view (stride 1 itself) has the rays the full one would give
+        (one per stride x stride block, at the block's centre); else 1."""
+        k = self.stride_for(spec)
+        if self.stride >= 1 or k <= 1 or spec.width % k or spec.height % k:
+            return 1
+        return k
+
     @property
     def inflation_radius(self) -> float:
         """Robot radius + margin, metres."""
