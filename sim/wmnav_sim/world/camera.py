@@ -203,5 +203,6 @@ class Camera:
         depth = np.clip(depth, s.min_depth, s.max_depth).astype(np.float32)
         body = np.asarray(seg, dtype=np.int64).reshape(s.height, s.width)
         semantic = np.where(body >= 0, body + 1, 0).astype(np.int32)
-        labels = {int(i): self.labels.get(int(i) - 1, SemanticLabel("object")) for i in np.unique(semantic) if i > 0}
+        present = np.flatnonzero(np.bincount(semantic.ravel()))  # ids are small and >= 0: no sort, no hash
+        labels = {int(i): self.labels.get(int(i) - 1, SemanticLabel("object")) for i in present if i > 0}
         return CameraView(rgb=rgb, depth=depth, yaw_offset=yaw_offset, spec=s, semantic=semantic, labels=labels)
