@@ -403,7 +403,7 @@ def test_scaled_spec_and_downscaled_view_keep_the_geometry():
         centre_u, centre_v = k * u + (k - 1) / 2, k * v + (k - 1) / 2
         assert (u - s.cx) / s.fx == pytest.approx((centre_u - spec.cx) / spec.fx)
         assert (v - s.cy) / s.fx == pytest.approx((centre_v - spec.cy) / spec.fx)
-    for bad in (0, -2, 3, 7, 2.5):
+    for bad in (0, -2, 3, 7, 2.5, 2.0, True, "2", None):
         with pytest.raises(ValueError, match="scale"):
             spec.scaled(bad)
     depth = np.arange(240 * 320, dtype=np.float32).reshape(240, 320)

@@ -78,9 +78,10 @@ class CameraSpec:
         pose): pixel (u, v) of the scaled image is the centre of the full image's
         `scale` x `scale` block (scale*u .. scale*u + scale - 1, same for v); the width and
         height must be multiples of `scale`. Raises ValueError otherwise."""
-        k = int(scale)
-        if k < 1 or k != scale or self.width % k or self.height % k:
+        if (isinstance(scale, bool) or not isinstance(scale, (int, np.integer)) or scale < 1
+                or self.width % scale or self.height % scale):
             raise ValueError(f"scale must be a positive integer dividing {self.width}x{self.height}, got {scale!r}")
+        k = int(scale)
         return self if k == 1 else replace(self, width=self.width // k, height=self.height // k)
 
     @property

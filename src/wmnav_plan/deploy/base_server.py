@@ -317,7 +317,7 @@ class BaseServer:
             scale = msg.get("scale", 1)
             try:
                 self.hw.camera.scaled(scale)
-            except (TypeError, ValueError) as e:
+            except ValueError as e:
                 self._reply(peer, "error", {"req": msg["req"], "code": "malformed", "message": f"capture: {e}"[:200]})
                 return
             self._jobs.append(_CameraJob(peer, msg["req"], "view", float(msg["yaw_offset"]), int(scale)))
