@@ -210,7 +210,7 @@ def test_base_of_another_schema_version_exits_2(capsys, tmp_path):
             if router.poll(50):
                 peer, *_ = router.recv_multipart()
                 router.send_multipart([peer, *schema.encode("ack", {"req": 1, "what": "x", "estopped": False},
-                                                            version=2)])
+                                                            version=1)])
 
     th = threading.Thread(target=fake_base, daemon=True)
     th.start()
@@ -223,7 +223,7 @@ def test_base_of_another_schema_version_exits_2(capsys, tmp_path):
         router.close(0)
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
-    assert "speaks schema version 2, this brain speaks 1" in err
+    assert "speaks schema version 1, this brain speaks 2" in err
 
 
 def test_bad_addresses_exit_2(capsys):

@@ -47,16 +47,17 @@ def test_panorama_round_trip():
 
 def test_version_mismatch_is_checked_first():
     with pytest.raises(VersionMismatch) as e:
-        decode(encode("cmd", {"session": "s"}, version=2))  # missing fields too: the version wins
-    assert e.value.theirs == 2 and "version 2" in str(e.value)
+        decode(encode("cmd", {"session": "s"}, version=1))  # missing fields too: the version wins
+    assert e.value.theirs == 1 and "version 1, this side speaks 2" in str(e.value)
 
 
 @pytest.mark.parametrize("frames, why", [
     ([], "empty"),
     ([b"\xff\xfe"], "not JSON"),
     ([b"[1, 2]"], "not a JSON object"),
-    ([b'{"schema": "other", "version": 1, "type": "cmd"}'], "not a wmnav-deploy"),
-    ([b'{"schema": "wmnav-deploy", "version": 1, "type": "launch"}'], "unknown message type"),
+    ([b'{"schema": "other", "version": %d, "type": "cmd"}' % schema.SCHEMA_VERSION], "not a wmnav-deploy"),
+    ([b'{"schema": "wmnav-deploy", "version": %d, "type": "launch"}' % schema.SCHEMA_VERSION],
+     "unknown message type"),
     ([_cmd()[0].replace(b'"v":0.2', b'"v":NaN')], "non-finite"),
     ([_cmd()[0].replace(b'"v":0.2', b'"v":"fast"')], "'v' must be a number"),
     ([_cmd()[0].replace(b'"seq":1', b'"seq":true')], "'seq' must be a int"),
@@ -81,11 +82,14 @@ def test_buffer_descriptions_are_checked():
 
 def test_state_fix_and_truth_are_checked():
     f = {"base_session": "b", "seq": 1, "t": 0.0, "odom": [0, 0, 0], "odom_seq": 1, "odom_t": 0.0, "v": 0.0,
-         "omega": 0.0, "fix": {"seq": 1, "pose": [1, 2, 0.1], "std_xy": 0.05, "std_yaw": 0.05}, "contacts": 0,
+         "omega": 0.0, "fix": {"seq": 1, "t": 0.0, "pose": [1, 2, 0.1], "odom": [0, 0, 0], "std_xy": 0.05,
+                               "std_yaw": 0.05}, "contacts": 0,
          "estopped": False, "brain": "none", "watchdog": {}}
     assert schema.fix_from_dict(decode(encode("state", f))["fix"]).pose.y == 2
-    for bad in ({"fix": {"seq": 1, "pose": [1, 2], "std_xy": 0.05, "std_yaw": 0.05}}, {"odom": [0, 0]},
-                {"truth": [0, "x", 0]}, {"fix": {"seq": 1, "pose": [1, 2, 0], "std_xy": 0.0, "std_yaw": 0.05}}):
+    fix = f["fix"]
+    for bad in ({"fix": {**fix, "pose": [1, 2]}}, {"odom": [0, 0]}, {"truth": [0, "x", 0]},
+                {"fix": {**fix, "std_xy": 0.0}}, {"fix": {k: v for k, v in fix.items() if k != "odom"}},
+                {"fix": {**fix, "odom": [0, 0, "x"]}}, {"fix": {k: v for k, v in fix.items() if k != "t"}}):
         with pytest.raises(SchemaError):
             decode(encode("state", {**f, **bad}))
 

@@ -191,7 +191,8 @@ def test_replayed_and_malformed_commands_from_an_allowed_client(curve):
             b.push.send_multipart(captured)
             b.client.sock.send_multipart(schema.encode("hb", {"session": b.session, "seq": 1}))
             time.sleep(0.05)
-        for junk in (b"\x00garbage", b'{"schema": "wmnav-deploy", "version": 1, "type": "cmd", "v": 9}'):
+        for junk in (b"\x00garbage",
+                     b'{"schema": "wmnav-deploy", "version": %d, "type": "cmd", "v": 9}' % schema.SCHEMA_VERSION):
             b.push.send_multipart([junk])
             b.client.sock.send_multipart([junk])
         time.sleep(0.4)

@@ -3,8 +3,8 @@
 Every `period_s` (48 Hz by default) the loop: reads the waiting requests and the latest
 command, lets the watchdog decide what the wheels get (braking them on any stop event),
 advances the hardware by one period, stamps when the wheels were measured at zero, publishes
-the state (cumulative odometry, the latest pose fix, contacts, watchdog counters), and
-renders at most one camera view. A panorama from the rig is rendered one view per period; a
+the state (cumulative odometry, the latest pose fix with the odometry of its instant,
+contacts, watchdog counters), and renders at most one camera view. A panorama from the rig is rendered one view per period; a
 spin panorama turns the base in place on its own odometry, capturing at each heading, as a
 one-camera robot must. The loop keeps wall-clock time: a late period is caught up, a lag of
 more than `max_lag_s` is dropped (counted).
@@ -83,7 +83,8 @@ class BaseHardware(Protocol):
     def odometry(self) -> OdometryState: ...
 
     def poll_fix(self) -> PoseFix | None:
-        """A pose fix that arrived since the last call, if any."""
+        """A pose fix that arrived since the last call, if any, measured at the latest encoder
+        reading (the loop stamps it with `odometry()` of the same period)."""
         ...
 
     @property
@@ -398,10 +399,10 @@ class BaseServer:
     def _publish(self) -> None:
         hw, wd = self.hw, self.watchdog
         fix = hw.poll_fix()
-        if fix is not None:
-            self._fix_seq += 1
-            self._fix = schema.fix_to_dict(self._fix_seq, hw.time, fix)
         odo = hw.odometry()
+        if fix is not None:  # stamped with the odometry of its instant: the brain applies it there
+            self._fix_seq += 1
+            self._fix = schema.fix_to_dict(self._fix_seq, hw.time, fix, odo.pose)
         self._seq += 1
         fields = {"base_session": self.session, "seq": self._seq, "t": hw.time, "odom": list(odo.pose),
                   "odom_seq": odo.seq, "odom_t": odo.t, "v": odo.v, "omega": odo.omega, "fix": self._fix,

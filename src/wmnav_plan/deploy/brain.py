@@ -3,7 +3,7 @@
 A fast loop (its own thread, every `fast_period_s` = 50 ms) reads the latest base state,
 steps the attached EKF with the odometry since the previous tick (the base publishes
 cumulative odometry, so a dropped state message loses nothing) and the pose fix when a new
-one came, sends the current velocity command (or zero when none is due: holding the base),
+one came, at the odometry of the fix's own instant (however late the state arrives), sends the current velocity command (or zero when none is due: holding the base),
 and a heartbeat every `heartbeat_s`. It runs whatever the agent is doing: a VLM call,
 OMPL or the trajectory optimiser in the calling thread delays no tick.
 
@@ -201,6 +201,9 @@ class LinkRobot:
         if st["fix"] is not None:
             self._fix_seq = st["fix"]["seq"]
             fix = schema.fix_from_dict(st["fix"])
+            # the EKF starts at the fix: its first tick integrates the odometry since the fix
+            self._last_odom = tuple(st["fix"]["odom"])
+            self._last_odom_t = min(float(st["fix"]["t"]), self._last_odom_t)
         return StepResult(float(st["t"]), Odometry(0.0, (0.0, 0.0, 0.0), 0.0, 0.0), fix, 0)
 
     def attach(self, ekf) -> None:
@@ -441,20 +444,31 @@ class LinkRobot:
             self._close_period(st.msg)
 
     def _integrate(self, msg: Message) -> None:
-        """Step the EKF with the odometry since the last tick and a new fix."""
+        """Step the EKF with the odometry since the last tick and a new fix. The fix is applied
+        at the odometry of its own instant (the state carries it): the odometry up to there,
+        the fix, then the rest. A state that reaches a busy brain late, or after states it
+        never saw, thus corrects the pose the robot had when the fix was measured, not the
+        pose it has reached since."""
         if msg["odom_seq"] != self._odom_seq:
             self._odom_seq, self._odom_seq_t = msg["odom_seq"], float(msg["t"])
         odom = tuple(msg["odom"])
         t = float(msg["odom_t"])
-        fix = None
-        if msg["fix"] is not None and msg["fix"]["seq"] > self._fix_seq:
-            self._fix_seq = msg["fix"]["seq"]
-            fix = schema.fix_from_dict(msg["fix"])
+        self._contacts_new += max(0, msg["contacts"] - self._contacts_seen)
+        self._contacts_seen = msg["contacts"]
+        f = msg["fix"]
+        if f is not None and f["seq"] > self._fix_seq:
+            self._fix_seq = f["seq"]
+            self._predict_to(tuple(f["odom"]), min(max(float(f["t"]), self._last_odom_t), t), msg,
+                             schema.fix_from_dict(f))
+        self._predict_to(odom, t, msg)
+
+    def _predict_to(self, odom: tuple[float, float, float], t: float, msg: Message, fix=None) -> None:
+        """The EKF from the last odometry reading to `odom` (base time t), then `fix` if given.
+        (A fix from before the last reading would be reached by a backward delta: the same
+        rigid composition, so its pose is still the right one.)"""
         delta = _relative(self._last_odom, odom)
         dt = max(0.0, t - self._last_odom_t)
         self._last_odom, self._last_odom_t = odom, t
-        self._contacts_new += max(0, msg["contacts"] - self._contacts_seen)
-        self._contacts_seen = msg["contacts"]
         if self.ekf is not None and (dt > 0 or fix is not None):
             self.ekf.step(Odometry(dt, delta, float(msg["v"]), float(msg["omega"])), fix)
 

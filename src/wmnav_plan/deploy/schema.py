@@ -1,4 +1,4 @@
-"""The deployment link's message schema, version 1 (docs/deploy.md describes it for a base
+"""The deployment link's message schema, version 2 (docs/deploy.md describes it for a base
 written in another language).
 
 A message is a ZeroMQ multipart message: frame 0 is a UTF-8 JSON object (the header), frames
@@ -23,8 +23,9 @@ from wmnav_plan.interfaces import CameraSpec, CameraView, Panorama, Pose2D, Pose
 
 SCHEMA = "wmnav-deploy"
 """The `schema` field of every header."""
-SCHEMA_VERSION = 1
-"""The `version` field of every header; a peer speaking another version is refused."""
+SCHEMA_VERSION = 2
+"""The `version` field of every header; a peer speaking another version is refused. Version 2:
+a state's fix carries `odom`, the cumulative odometry at the fix's instant."""
 MAX_HEADER_BYTES = 8 << 20
 """Largest header accepted, bytes (a hello_ack carries the simulated house's JSON)."""
 MAX_BUFFER_BYTES = 64 << 20
@@ -198,10 +199,11 @@ def _check_state(msg: Message) -> None:
         raise SchemaError("state: odom must be [x, y, yaw]")
     fix = msg["fix"]
     if fix is not None:
-        if not (_kind_ok(fix.get("seq"), _INT) and _finite_list(fix.get("pose"), 3)
-                and _kind_ok(fix.get("std_xy"), _NUM) and _kind_ok(fix.get("std_yaw"), _NUM)
-                and fix["std_xy"] > 0 and fix["std_yaw"] > 0):
-            raise SchemaError("state: fix must be {seq, pose [x, y, yaw], std_xy > 0, std_yaw > 0}")
+        if not (_kind_ok(fix.get("seq"), _INT) and _kind_ok(fix.get("t"), _NUM) and _finite_list(fix.get("pose"), 3)
+                and _finite_list(fix.get("odom"), 3) and _kind_ok(fix.get("std_xy"), _NUM)
+                and _kind_ok(fix.get("std_yaw"), _NUM) and fix["std_xy"] > 0 and fix["std_yaw"] > 0):
+            raise SchemaError("state: fix must be {seq, t, pose [x, y, yaw], odom [x, y, yaw], std_xy > 0, "
+                              "std_yaw > 0}")
     truth = msg.get("truth")
     if truth is not None and not _finite_list(truth, 3):
         raise SchemaError("state: truth must be [x, y, yaw]")
@@ -227,9 +229,12 @@ def camera_spec_from(d: dict[str, Any]) -> CameraSpec:
         raise SchemaError(f"hello_ack: bad camera spec ({e})") from None
 
 
-def fix_to_dict(seq: int, t: float, fix: PoseFix) -> dict[str, Any]:
+def fix_to_dict(seq: int, t: float, fix: PoseFix, odom: tuple[float, float, float]) -> dict[str, Any]:
+    """A state's `fix`: measured at base time t, when the cumulative odometry read `odom` (the
+    brain applies it at that point of its odometry, however late the state reaches it)."""
     p = fix.pose
-    return {"seq": seq, "t": t, "pose": [p.x, p.y, p.yaw], "std_xy": fix.std_xy, "std_yaw": fix.std_yaw}
+    return {"seq": seq, "t": t, "pose": [p.x, p.y, p.yaw], "odom": [float(a) for a in odom],
+            "std_xy": fix.std_xy, "std_yaw": fix.std_yaw}
 
 
 def fix_from_dict(d: dict[str, Any]) -> PoseFix:
