@@ -201,7 +201,7 @@ def test_jacobian_matches_finite_differences():
 
 
 def test_lost_filter_reinitialises_from_persistent_fixes():
-    ekf = PoseEKF(EKFConfig(reinit_after_rejections=4))
+    ekf = PoseEKF(EKFConfig(reinit_after_rejections=4, widen_on_rejection=None))
     ekf.reset(Pose2D(0.0, 0.0, 0.0), 0.05, 0.05)
     far = PoseFix(Pose2D(3.0, 1.0, 0.5), 0.05, 0.05)
     results = []
@@ -266,7 +266,7 @@ def test_a_first_fix_starts_the_filter_with_its_own_stds_and_counts():
 
 
 def test_reinitialising_needs_consecutive_rejections_and_takes_the_fix_stds():
-    ekf = PoseEKF(EKFConfig(reinit_after_rejections=3))
+    ekf = PoseEKF(EKFConfig(reinit_after_rejections=3, widen_on_rejection=None))
     ekf.reset(Pose2D(0.0, 0.0, 0.0), 0.05, 0.05)
     far = PoseFix(Pose2D(3.0, 1.0, 0.5), 0.2, 0.1)
     near = PoseFix(Pose2D(0.0, 0.0, 0.0), 0.05, 0.05)
@@ -280,6 +280,49 @@ def test_reinitialising_needs_consecutive_rejections_and_takes_the_fix_stds():
     ungated = PoseEKF(EKFConfig(gate_chi2=None))
     ungated.reset(Pose2D(0.0, 0.0, 0.0), 0.05, 0.05)
     assert ungated.update(far) is True and ungated.n_rejected == 0
+
+
+def _slipped(config: EKFConfig | None = None, slip=(0.0, 0.0, 0.4), n_fixes: int = 3):
+    """Driving at 0.4 m/s along +x with exact 1 Hz fixes (10 Hz odometry); after the first second the
+    body slips by `slip` (x, y, yaw; a collision) where the odometry cannot see it. The filter's
+    position error after each later fix, and whether each was used."""
+    ekf = PoseEKF(config)
+    ekf.reset(Pose2D(0.0, 0.0, 0.0), 0.05, math.radians(3.0))
+    x = np.zeros(3)
+    errs, used = [], []
+    for k in range(10 * (1 + n_fixes)):
+        x += (0.04 * math.cos(x[2]), 0.04 * math.sin(x[2]), 0.0)
+        if k == 9:
+            x += slip
+        fix = PoseFix(Pose2D(*x), 0.05, math.radians(3.0)) if k % 10 == 9 and k > 9 else None
+        before = ekf.n_accepted + ekf.n_reinitialised
+        e = ekf.step(Odometry(DT, (0.04, 0.0, 0.0), 0.4, 0.0), fix)
+        if fix is not None:
+            used.append(ekf.n_accepted + ekf.n_reinitialised > before)
+            errs.append(math.hypot(e.x - x[0], e.y - x[1]))
+    return errs, used, ekf
+
+
+def test_a_slip_the_odometry_missed_is_taken_from_the_second_fix():
+    errs, used, ekf = _slipped()
+    assert used == [False, True, True]  # the first fix after the slip is gated, the next agrees with it
+    assert errs[1] < 0.05 and errs[2] < 0.05 and ekf.n_reinitialised == 0
+    # without widening, the filter stays off until reinit_after_rejections fixes were gated out
+    errs, used, ekf = _slipped(EKFConfig(widen_on_rejection=None), n_fixes=5)
+    assert used == [False, False, False, False, True] and ekf.n_reinitialised == 1
+    assert min(errs[:4]) > 0.15
+
+
+def test_after_an_outlier_the_filter_follows_the_good_fixes():
+    ekf = PoseEKF()
+    ekf.reset(Pose2D(0.0, 0.0, 0.0), 0.05, 0.05)
+    still = Odometry(1.0, (0.0, 0.0, 0.0), 0.0, 0.0)
+    assert ekf.step(still, PoseFix(Pose2D(1.5, -1.0, 1.2), 0.05, 0.05)) == Pose2D(0.0, 0.0, 0.0)  # gated
+    p = ekf.covariance
+    assert p[0, 0] > 1.5 ** 2 and p[1, 1] > 1.0 and p[2, 2] > 1.2 ** 2  # widened by the innovation
+    e = ekf.step(still, PoseFix(Pose2D(0.01, 0.0, 0.0), 0.05, 0.05))
+    assert ekf.n_accepted == 1 and abs(e.x - 0.01) < 0.005 and abs(e.y) < 0.005 and abs(e.yaw) < 0.005
+    assert ekf.covariance[0, 0] < 0.05 ** 2  # and confident again
 
 
 if __name__ == "__main__" and "--regen" in sys.argv:

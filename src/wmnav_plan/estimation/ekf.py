@@ -8,9 +8,12 @@ the current pose. Process noise grows with the distance travelled, the angle tur
 accumulated uncertainty does not depend on the control period.
 
 Fixes (interfaces.PoseFix) are checked with a chi-square gate on the squared Mahalanobis
-distance of the innovation (3 dof) before they are used; gated fixes are counted. When many
-consecutive fixes are gated out the filter is most likely lost rather than the fixes wrong,
-so it is re-initialised from the fix (configurable).
+distance of the innovation (3 dof) before they are used; gated fixes are counted. A gated fix
+widens the covariance by its innovation, so that a next fix agreeing with it is taken: wheels
+that slipped in a collision (odometry cannot see it) cost one fix period, while an outlier
+costs one fix's worth of confidence. When many consecutive fixes are gated out all the same,
+the filter is most likely lost rather than the fixes wrong, so it is re-initialised from the
+fix (configurable).
 """
 
 from __future__ import annotations
@@ -54,6 +57,12 @@ class EKFConfig:
     reinit_after_rejections: int | None = 5
     """After this many consecutive gated fixes, reset the filter to the latest one (the filter
     is taken to be lost); None = never."""
+    widen_on_rejection: float | None = 1.0
+    """A gated fix widens the covariance by this times its innovation squared (x, y and yaw
+    variances): the filter may be as far off as the fix says. When the next fix agrees with it
+    the filter was off (the wheels slipped in a collision, which odometry cannot see) and takes
+    that fix within a fix period instead of after `reinit_after_rejections`; when it does not,
+    the gated one was an outlier and cost one fix's worth of confidence. None = no widening."""
 
 
 class _OdomEKF(ExtendedKalmanFilter):
@@ -185,6 +194,8 @@ class PoseEKF:
                 return True
             self.n_rejected += 1
             log.debug("PoseEKF: fix gated out (d2=%.1f > %.2f)", d2, gate)
+            if self.config.widen_on_rejection is not None:
+                kf.P = kf.P + self.config.widen_on_rejection * np.diag(y[:, 0] ** 2)
             return False
         kf.update(z, _h_jacobian, _hx, R=R, residual=_residual)
         kf.x[2, 0] = wrap_angle(float(kf.x[2, 0]))
