@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 
 import numpy as np
 import pytest
@@ -179,3 +180,74 @@ def test_densify_keeps_vertices() -> None:
     assert np.allclose(d[0], p[0]) and np.allclose(d[-1], p[-1])
     assert any(np.allclose(q, p[1]) for q in d)
     assert np.hypot(*np.diff(d, axis=0).T).max() <= 0.3 + 1e-12
+
+
+def test_a_path_needs_a_point_and_one_point_at_the_robot_is_a_stop(rooms, optimizer) -> None:
+    with pytest.raises(ValueError, match="path must contain at least one point"):
+        optimizer.solve(rooms, np.zeros((0, 2)), np.array([2.0, 4.0, 0.0, 0.0, 0.0]))
+    traj = optimizer.solve(rooms, np.array([[2.0, 4.0]]), np.array([2.0, 4.0, 0.3, 0.0, 0.0]))
+    assert traj.usable and np.allclose(traj.states[:, :2], [2.0, 4.0], atol=1e-4)
+    assert traj.iterations >= 1
+
+
+def _reference(optimizer, path, x0) -> np.ndarray:
+    """The reference `solve` should track: time_parametrize of the path joined to the robot,
+    from its heading and speed, sampled at the N + 1 knot times (knot 0 at the robot)."""
+    cfg = optimizer.config
+    ts, xy, _ = time_parametrize(np.vstack([x0[:2], path]), x0[2], x0[3], cfg.v_max, cfg.omega_max, cfg.accel_max)
+    t_ref = max(float(ts[-1]), 0.5)
+    tk = np.linspace(0.0, t_ref, optimizer.intervals_for(t_ref) + 1)
+    return np.stack([np.interp(tk, ts, xy[:, 0]), np.interp(tk, ts, xy[:, 1])], axis=1), t_ref
+
+
+def test_the_reference_starts_at_the_robot_with_its_heading_and_speed(rooms, optimizer) -> None:
+    """A path that does not start at the robot is joined to it; the timing starts from the
+    robot's heading (a turn in place first) and speed (no restart from rest)."""
+    path = np.array([[2.4, 4.0], [3.4, 4.0]])
+    x0 = np.array([2.0, 4.0, 0.5, 0.3, 0.2])
+    traj = optimizer.solve(rooms, path, x0)
+    ref, t_ref = _reference(optimizer, path, x0)
+    assert traj.usable
+    np.testing.assert_allclose(traj.reference, ref, rtol=0, atol=1e-9)
+    assert traj.duration <= 1.5 * t_ref  # T is free within its bounds, and stays near the reference's
+    # facing away from the path (+y, the path along +x): the reference turns in place first
+    x_still = np.array([2.0, 4.0, math.pi / 2, 0.0, 0.0])
+    still = optimizer.solve(rooms, path, x_still)
+    ref, t_ref = _reference(optimizer, path, x_still)
+    np.testing.assert_allclose(still.reference, ref, rtol=0, atol=1e-9)
+    turning = np.linspace(0.0, t_ref, len(ref)) < (math.pi / 2) / (0.6 * optimizer.config.omega_max)
+    assert turning.sum() >= 3 and np.allclose(still.reference[turning], [2.0, 4.0], rtol=0, atol=1e-12)
+    # already driving along the path at 0.3 m/s: the first knot's reference is ahead by about that
+    x_moving = np.array([2.0, 4.0, 0.0, 0.3, 0.0])
+    moving = optimizer.solve(rooms, path, x_moving)
+    ref, t_ref = _reference(optimizer, path, x_moving)
+    np.testing.assert_allclose(moving.reference, ref, rtol=0, atol=1e-9)
+    dt = t_ref / (len(ref) - 1)
+    assert 0.3 * dt <= moving.reference[1, 0] - 2.0 <= optimizer.config.v_max * dt  # not from rest
+
+
+@pytest.mark.parametrize("yaw0", [math.pi / 2, -math.pi / 2])
+def test_a_hurried_turn_meets_every_limit_on_both_sides(rooms, yaw0) -> None:
+    """With time weighted heavily the solver drives v, omega, a and alpha to their limits: the
+    bounds it is given must hold them there (omega to the side of the turn, the rest both ways)."""
+    cfg = TrajOptConfig(w_time=20.0)
+    traj = TrajectoryOptimizer(cfg).solve(rooms, np.array([[2.0, 4.0], [3.4, 4.0]]), np.array([2.0, 4.0, yaw0, 0.0, 0.0]))
+    assert traj.status == "ok"
+    assert_within_limits(traj, cfg)
+    s, u = traj.states, traj.controls
+    turn = -math.copysign(1.0, yaw0)  # facing +y, the path is to the right
+    assert (turn * s[:, 4]).max() == pytest.approx(cfg.omega_max, abs=1e-3)
+    assert s[:, 3].max() == pytest.approx(cfg.v_max, abs=1e-3)
+    for lim, col in ((cfg.accel_max, 0), (cfg.alpha_max, 1)):
+        assert u[:, col].max() == pytest.approx(lim, abs=1e-3) and u[:, col].min() == pytest.approx(-lim, abs=1e-3)
+
+
+def test_the_solve_is_reported_in_its_figures_and_its_log_line(rooms, optimizer, caplog) -> None:
+    caplog.set_level(logging.DEBUG, logger="wmnav_plan.planning.trajopt")
+    t0 = time.perf_counter()
+    traj = optimizer.solve(rooms, np.array([[2.0, 4.0], [3.0, 4.5]]), np.array([2.0, 4.0, 0.0, 0.0, 0.0]))
+    wall_ms = 1e3 * (time.perf_counter() - t0)
+    assert traj.status == "ok" and traj.iterations >= 1
+    assert 0.0 < optimizer.last_nlp_ms <= traj.solve_ms <= wall_ms
+    line = [r.getMessage() for r in caplog.records if r.getMessage().startswith("trajopt ")][-1]
+    assert line == (f"trajopt ok in {traj.solve_ms:.1f} ms ({traj.iterations} it), T={traj.duration:.2f} s")

@@ -7,11 +7,14 @@ from __future__ import annotations
 
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from wmnav_plan.planning.gridmap import GridMap
-from wmnav_plan.planning.trajopt import Trajectory, TrajectoryOptimizer, TrajOptConfig, rk4_numpy, time_parametrize
+from wmnav_plan.planning.trajopt import (
+    Trajectory, TrajectoryOptimizer, TrajOptConfig, rk4_numpy, time_parametrize, unicycle_rk4,
+)
 
 RES = 0.05
 
@@ -287,3 +290,46 @@ def test_a_path_of_one_point_is_a_reference_of_one_instant():
     for p in (np.array([[1.0, 2.0]]), np.array([[1.0, 2.0], [1.0, 2.0]])):
         ts, xy, yaw = time_parametrize(p, 0.7, 0.0, 0.5, 1.5, 1.0)
         assert ts.tolist() == [0.0] and xy.tolist() == [[1.0, 2.0]] and yaw.tolist() == [0.7]
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 3, 4])
+def test_the_symbolic_rk4_is_the_numeric_one_at_the_end_and_at_the_midpoint(substeps):
+    """The NLP's dynamics (unicycle_rk4) against rk4_numpy: the end after `substeps` steps;
+    the midpoint after the first half of them (an even count) or one step of h/2 (an odd one)."""
+    xs, us, hs = ca.SX.sym("x", 5), ca.SX.sym("u", 2), ca.SX.sym("h")
+    step = ca.Function("F", [xs, us, hs], list(unicycle_rk4(xs, us, hs, substeps)))
+    x0, u, h = np.array([1.0, -0.5, 0.7, 0.4, -0.9]), np.array([0.6, 1.5]), 0.8
+    end, mid = (np.asarray(a, float).ravel() for a in step(x0, u, h))
+    np.testing.assert_allclose(end, rk4_numpy(x0, u, np.array([h]), substeps)[0], rtol=0, atol=1e-12)
+    half = rk4_numpy(x0, u, np.array([h / 2]), substeps // 2 if substeps % 2 == 0 else 1)[0]
+    np.testing.assert_allclose(mid, half, rtol=0, atol=1e-12)
+    # and both are where the unicycle is (v, omega ramp linearly; the pose to RK4's accuracy)
+    assert mid[3:] == pytest.approx(x0[3:] + u * h / 2, abs=1e-12)
+    assert end[3:] == pytest.approx(x0[3:] + u * h, abs=1e-12)
+    assert np.hypot(*(mid[:2] - x0[:2])) == pytest.approx((0.4 + 0.6 * h / 4) * h / 2, rel=0.02)
+
+
+def test_the_initial_guess_follows_the_reference_within_the_limits():
+    """Knots at the reference, speeds and turn rates from its differences, the start state as
+    given, accelerations from the speed differences, each clipped to its limits (both sides)."""
+    opt = optimizer(v_max=0.5, v_rev=0.1, omega_max=1.5, accel_max=1.0, alpha_max=3.0)
+    n, dt = 6, 0.4
+    tk = ts = np.linspace(0.0, n * dt, n + 1)
+    seg = np.array([0.1, 0.3, 0.12, 0.16, 0.08, 0.24])  # m; pieces 1-5 / dt: 0.75 (> v_max), 0.3, 0.4, 0.2, 0.6
+    xy = np.stack([2.0 + np.concatenate([[0.0], np.cumsum(0.8 * seg)]),
+                   3.0 + np.concatenate([[0.0], np.cumsum(0.6 * seg)])], axis=1)  # off the diagonal
+    turn = np.array([0.1, 0.8, -0.16, -0.96, 0.24, 0.0])  # rad; 1-5 / dt: 2 (> omega_max), -0.4, -2.4, 0.6, 0
+    yaw = 0.2 + np.concatenate([[0.0], np.cumsum(turn)])
+    x0 = np.array([2.0, 3.0, 0.2, -0.3, 0.4])  # backing up faster than v_rev allows, turning
+    w = opt._initial_guess(n, tk, ts, xy, yaw, x0, n * dt)
+    assert w.shape == (7 * n + 6,) and w[-1] == n * dt
+    knots = np.stack([w[7 * k: 7 * k + 5] for k in range(n + 1)])
+    ctrl = np.stack([w[7 * k + 5: 7 * k + 7] for k in range(n)])
+    np.testing.assert_array_equal(knots[0], x0)
+    np.testing.assert_allclose(knots[1:, :2], xy[1:], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(knots[1:, 2], yaw[1:], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(knots[1:, 3], [0.5, 0.3, 0.4, 0.2, 0.5, 0.0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(knots[1:, 4], [1.5, -0.4, -1.5, 0.6, 0.0, 0.0], rtol=0, atol=1e-9)
+    # from the start speed clipped to -v_rev: (0.5 - -0.1) / dt = 1.5 -> 1; the stop (0 - 0.5) / dt -> -1
+    np.testing.assert_allclose(ctrl[:, 0], [1.0, -0.5, 0.25, -0.5, 0.75, -1.0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ctrl[:, 1], [2.75, -3.0, -2.75, 3.0, -1.5, 0.0], rtol=0, atol=1e-9)
