@@ -251,3 +251,13 @@ def test_the_solve_is_reported_in_its_figures_and_its_log_line(rooms, optimizer,
     assert 0.0 < optimizer.last_nlp_ms <= traj.solve_ms <= wall_ms
     line = [r.getMessage() for r in caplog.records if r.getMessage().startswith("trajopt ")][-1]
     assert line == (f"trajopt ok in {traj.solve_ms:.1f} ms ({traj.iterations} it), T={traj.duration:.2f} s")
+
+
+def test_the_knots_track_the_reference_well_inside_the_trust_discs(rooms, optimizer) -> None:
+    """An L in the open (trust discs at their 0.3 m maximum): the tracking term holds every
+    knot near its reference point, the discs alone would let the corner be cut."""
+    path = np.array([[2.0, 4.0], [3.4, 4.0], [3.4, 5.4]])
+    traj = optimizer.solve(rooms, path, np.array([2.0, 4.0, 0.0, 0.0, 0.0]))
+    assert traj.status == "ok" and traj.trust_radii.min() == optimizer.config.trust_radius_max
+    d = np.hypot(*(traj.states[:, :2] - traj.reference).T)
+    assert d.mean() < 0.03 and d.max() < 0.1
