@@ -512,7 +512,7 @@ def _errorbar(m: dict) -> tuple[float, float, float]:
     if v is None:
         return math.nan, 0.0, 0.0
     lo, hi = m.get("ci95") or (v, v)
-    return v, v - lo, hi - v
+    return v, max(0.0, v - lo), max(0.0, hi - v)  # an interval's rounding can put its end a hair inside the mean
 
 
 def plot_ablations(results: dict[str, Any], path: Path) -> None:
