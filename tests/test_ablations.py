@@ -232,3 +232,12 @@ def test_end_to_end_two_short_episodes_and_resume(abl, tmp_path, capsys):
     assert "(0 to run)" in capsys.readouterr().out
     again = json.loads((out / "results.json").read_text())
     assert again["sets"] == res["sets"]
+
+
+def test_error_bars_never_negative(abl):
+    """A rate of 1.0 whose interval ends a rounding error below it (as Wilson's can) gives a
+    zero upper bar, not a negative one (matplotlib refuses those: the plot raised after a
+    330-episode run)."""
+    v, lo, hi = abl._errorbar({"mean": 1.0, "ci95": [0.8, 1.0 - 1e-15]})
+    assert (v, hi) == (1.0, 0.0) and lo == pytest.approx(0.2)
+    assert abl._errorbar({"mean": 0.5, "ci95": [0.4, 0.7]})[1:] == pytest.approx((0.1, 0.2))
