@@ -24,6 +24,10 @@
 #       --only '*ǁTrajectoryǁsample__*' --only '*ǁTrajectoryOptimizerǁ_check__*' \
 #       --only '*ǁTrajectoryOptimizerǁ_radii__*' --only '*ǁTrajectoryOptimizerǁintervals_for__*' \
 #       --only '*ǁTrajectoryOptimizerǁ__init____*' trajopt    # trajopt's deciding functions, not the NLP build
+#   bench/mutation.sh --jobs 1 --only '*x__xdot__*' --only '*x_unicycle_rk4__*' \
+#       --only '*ǁTrajectoryOptimizerǁ_initial_guess__*' --only '*ǁTrajectoryOptimizerǁsolve__*' \
+#       --only '*ǁTrajectoryOptimizerǁ_nlp__*' trajopt   # the rest of trajopt: the NLP's build and solve
+#                                                        #  (810 mutants, ~35 min at --jobs 1 under load)
 #   bench/mutation.sh --jobs 1 --only '*MPCControllerǁstep__*' mpc  # only the mutants of matching names
 #                                                                  #  (mutmut's names, fnmatch globs; repeatable:
 #                                                                  #  a part of a big module, or its survivors)
@@ -77,7 +81,7 @@ while [[ $# -gt 0 ]]; do
     --jobs) JOBS="$2"; shift 2 ;;
     --only) ONLY+=("$2"); shift 2 ;;
     --list) for k in "${!MOD[@]}"; do echo "$k: ${MOD[$k]}"; done | sort; exit 0 ;;
-    -h|--help) sed -n '2,32p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,42p' "$0"; exit 0 ;;
     -*) echo "mutation.sh: unknown option $1" >&2; exit 2 ;;
     *) break ;;
   esac
