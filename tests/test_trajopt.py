@@ -187,7 +187,13 @@ def test_a_path_needs_a_point_and_one_point_at_the_robot_is_a_stop(rooms, optimi
         optimizer.solve(rooms, np.zeros((0, 2)), np.array([2.0, 4.0, 0.0, 0.0, 0.0]))
     traj = optimizer.solve(rooms, np.array([[2.0, 4.0]]), np.array([2.0, 4.0, 0.3, 0.0, 0.0]))
     assert traj.usable and np.allclose(traj.states[:, :2], [2.0, 4.0], atol=1e-4)
-    assert traj.iterations >= 1
+    assert traj.iterations >= 1 and traj.substeps == optimizer.config.substeps
+
+
+def test_the_trajectory_carries_the_solvers_substeps(rooms) -> None:
+    traj = TrajectoryOptimizer(TrajOptConfig(substeps=3, n_intervals=10, max_intervals=10)).solve(
+        rooms, np.array([[2.0, 4.0], [3.0, 4.5]]), np.array([2.0, 4.0, 0.0, 0.0, 0.0]))
+    assert traj.status == "ok" and traj.substeps == 3  # sample() integrates between knots as solved
 
 
 def _reference(optimizer, path, x0) -> np.ndarray:

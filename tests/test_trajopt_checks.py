@@ -315,7 +315,7 @@ def test_the_initial_guess_follows_the_reference_within_the_limits():
     opt = optimizer(v_max=0.5, v_rev=0.1, omega_max=1.5, accel_max=1.0, alpha_max=3.0)
     n, dt = 6, 0.4
     tk = ts = np.linspace(0.0, n * dt, n + 1)
-    seg = np.array([0.1, 0.3, 0.12, 0.16, 0.08, 0.24])  # m; pieces 1-5 / dt: 0.75 (> v_max), 0.3, 0.4, 0.2, 0.6
+    seg = np.array([0.1, 0.08, 0.12, 0.16, 0.02, 0.24])  # m; pieces 1-5 / dt: 0.2, 0.3, 0.4, 0.05, 0.6 (> v_max)
     xy = np.stack([2.0 + np.concatenate([[0.0], np.cumsum(0.8 * seg)]),
                    3.0 + np.concatenate([[0.0], np.cumsum(0.6 * seg)])], axis=1)  # off the diagonal
     turn = np.array([0.1, 0.8, -0.16, -0.96, 0.24, 0.0])  # rad; 1-5 / dt: 2 (> omega_max), -0.4, -2.4, 0.6, 0
@@ -328,8 +328,8 @@ def test_the_initial_guess_follows_the_reference_within_the_limits():
     np.testing.assert_array_equal(knots[0], x0)
     np.testing.assert_allclose(knots[1:, :2], xy[1:], rtol=0, atol=1e-12)
     np.testing.assert_allclose(knots[1:, 2], yaw[1:], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(knots[1:, 3], [0.5, 0.3, 0.4, 0.2, 0.5, 0.0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(knots[1:, 3], [0.2, 0.3, 0.4, 0.05, 0.5, 0.0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(knots[1:, 4], [1.5, -0.4, -1.5, 0.6, 0.0, 0.0], rtol=0, atol=1e-9)
-    # from the start speed clipped to -v_rev: (0.5 - -0.1) / dt = 1.5 -> 1; the stop (0 - 0.5) / dt -> -1
-    np.testing.assert_allclose(ctrl[:, 0], [1.0, -0.5, 0.25, -0.5, 0.75, -1.0], rtol=0, atol=1e-9)
+    # from the start speed clipped to -v_rev: (0.2 - -0.1) / dt; 0.45 / dt -> 1; the stop -0.5 / dt -> -1
+    np.testing.assert_allclose(ctrl[:, 0], [0.75, 0.25, 0.25, -0.875, 1.0, -1.0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(ctrl[:, 1], [2.75, -3.0, -2.75, 3.0, -1.5, 0.0], rtol=0, atol=1e-9)
