@@ -279,3 +279,37 @@ def test_brain_downscales_a_full_size_answer_to_a_scaled_capture():
     assert v.spec == spec.scaled(2) and v.depth[5, 7] == depth[11, 15] and v.yaw_offset == 0.25
     assert robot.capture(0.0).spec == spec
     assert asked == [{"yaw_offset": 0.25, "scale": 2}, {"yaw_offset": 0.0}]
+
+
+def test_base_downscales_a_camera_that_cannot_capture_smaller():
+    """BaseHardware.capture may return its full view for a scaled request: the server sends
+    it downscaled; a hardware that honours the scale is passed through; scale 1 never passes
+    a scale to the hardware."""
+    from wmnav_plan.deploy.base_server import BaseServer
+    from wmnav_plan.interfaces import CameraSpec, CameraView
+
+    spec = CameraSpec(width=64, height=48)
+    depth = np.arange(48 * 64, dtype=np.float32).reshape(48, 64) / 1000.0
+    calls: list[tuple] = []
+
+    class FullOnly:
+        camera = spec
+
+        def capture(self, yaw_offset, *scale):
+            calls.append(scale)
+            return CameraView(np.zeros((48, 64, 3), np.uint8), depth, yaw_offset, spec)
+
+    class Honours(FullOnly):
+        def capture(self, yaw_offset, *scale):
+            calls.append(scale)
+            return CameraView(np.zeros((24, 32, 3), np.uint8), depth[:24, :32].copy(), yaw_offset, spec.scaled(2))
+
+    srv = BaseServer.__new__(BaseServer)  # no sockets: only the render path is under test
+    srv.renders = 0
+    srv.hw = FullOnly()
+    v = srv._render(0.5, 2)
+    assert v.spec == spec.scaled(2) and v.depth[3, 4] == depth[7, 9]
+    assert srv._render(0.5).spec == spec
+    srv.hw = Honours()
+    assert srv._render(0.0, 2).depth[0, 0] == depth[0, 0]
+    assert calls == [(2,), (), (2,)] and srv.renders == 3
