@@ -133,7 +133,7 @@ class CameraView:
         k, o = int(scale), int(scale) // 2
 
         def sub(a: np.ndarray) -> np.ndarray:
-            return np.ascontiguousarray(a[o::k, o::k][: spec.height, : spec.width])
+            return np.ascontiguousarray(a[o::k, o::k])  # exactly spec's size: k divides both
 
         sem = None if self.semantic is None else sub(self.semantic)
         present = set() if sem is None else set(np.unique(sem).tolist())

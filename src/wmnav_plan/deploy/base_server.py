@@ -2,12 +2,12 @@
 
 Every `period_s` (48 Hz by default) the loop: reads the waiting requests and the latest
 command, lets the watchdog decide what the wheels get (braking them on any stop event),
-advances the hardware by one period, stamps when the wheels were measured at zero, publishes
-the state (cumulative odometry, the latest pose fix with the odometry of its instant,
-contacts, watchdog counters), and renders at most one camera view. A panorama from the rig is rendered one view per period; a
-spin panorama turns the base in place on its own odometry, capturing at each heading, as a
-one-camera robot must. The loop keeps wall-clock time: a late period is caught up, a lag of
-more than `max_lag_s` is dropped (counted).
+advances the hardware by one period, stamps when the wheels were measured at zero,
+publishes the state (cumulative odometry, the latest pose fix with the odometry of its
+instant, contacts, watchdog counters), and renders at most one camera view. A panorama from
+the rig is rendered one view per period; a spin panorama turns the base in place on its own
+odometry, capturing at each heading, as a one-camera robot must. The loop keeps wall-clock
+time: a late period is caught up, a lag of more than `max_lag_s` is dropped (counted).
 
 Requests are bounded per period (`max_messages`), so a flood cannot stop the loop; malformed
 messages are rejected and counted and, like every other stop event, stop the wheels.

@@ -3,9 +3,10 @@
 A fast loop (its own thread, every `fast_period_s` = 50 ms) reads the latest base state,
 steps the attached EKF with the odometry since the previous tick (the base publishes
 cumulative odometry, so a dropped state message loses nothing) and the pose fix when a new
-one came, at the odometry of the fix's own instant (however late the state arrives), sends the current velocity command (or zero when none is due: holding the base),
-and a heartbeat every `heartbeat_s`. It runs whatever the agent is doing: a VLM call,
-OMPL or the trajectory optimiser in the calling thread delays no tick.
+one came, at the odometry of the fix's own instant (however late the state arrives), sends
+the current velocity command (or zero when none is due: holding the base), and a heartbeat
+every `heartbeat_s`. It runs whatever the agent is doing: a VLM call, OMPL or the
+trajectory optimiser in the calling thread delays no tick.
 
 `step(cmd)` hands a command to the fast loop (sent at once) and returns at the next control
 boundary (every control_dt = 2 fast ticks) with the odometry of that period; a command not
