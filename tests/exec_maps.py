@@ -10,7 +10,8 @@ from wmnav_plan.planning.gridmap import GridMap
 RES = 0.05
 """Cell size of the test maps, metres."""
 INFLATION = 0.23
-"""Robot radius 0.18 m + 0.05 m margin, metres."""
+"""Robot radius 0.18 m + a 0.05 m margin, metres (fixed maps for the planner, trajopt and MPC
+tests: independent of OccupancyConfig's margin)."""
 
 
 def inflate(raw: np.ndarray, radius: float, res: float = RES) -> np.ndarray:

@@ -135,6 +135,32 @@ def test_random_choices_follow_the_seed_and_restart_with_the_episode():
     assert any(actions(s) != first for s in (1, 2, 3))
 
 
+def test_random_picks_only_moves_the_executor_can_plan_to():
+    stack = FakeStack()
+    stack.walled = [(0.0, 0.0, 10.0)]  # every end point unplannable
+    rec = random_agent(stack).step()
+    (a,) = stack.actions
+    assert (a.r, a.theta) == (0.0, math.pi) and rec.choice is None  # turns around instead
+    for seed in range(6):  # a disc walled off to the right: every move it takes ends outside
+        stack = FakeStack()
+        stack.walled = [(0.0, -10.0, 10.0)]
+        agent = random_agent(stack, seed=seed)
+        for _ in range(3):
+            agent.step()
+        ends = [(a.r * math.cos(a.theta), a.r * math.sin(a.theta)) for a in stack.actions]
+        assert all(a.r > 0 for a in stack.actions) and stack.reachable(ends).all()
+    # without the filter some of these seeds' first moves end in the disc
+    stack = FakeStack()
+    stack.walled = [(0.0, -10.0, 10.0)]
+    free_ends = []
+    for seed in range(6):
+        agent = random_agent(FakeStack(), seed=seed)
+        agent.step()
+        a = agent.stack.actions[0]
+        free_ends.append((a.r * math.cos(a.theta), a.r * math.sin(a.theta)))
+    assert not stack.reachable(free_ends).all()
+
+
 def test_random_turns_around_when_no_view_offers_a_move():
     stack = FakeStack(walls=[0.3] * 6)
     rec = random_agent(stack).step()

@@ -1,6 +1,7 @@
 """Baselines on the same robot, stack and execution layer as WMNav.
 
-- `RandomAgent`: a random exploration candidate of a random panorama view each step.
+- `RandomAgent`: a random exploration candidate of a random panorama view each step, among
+  the moves the executor can plan to (as WMNav's).
 - `FrontierAgent`: classic frontier exploration: go to the nearest frontier of the occupancy
   map (by path over known free cells).
 - Both notice and locate the goal with the detector shared by every agent of a comparison
@@ -188,6 +189,9 @@ class RandomAgent(_Base):
                 nav = compute_navigability(pano.views[i], self.config.navigability)
                 cands = [c for c in self.proposer.propose_exploration(nav, pano.views[i], pose)
                          if not c.is_turn_around]
+                if cands:  # only moves the executor can plan to (as WMNav's: NavStack.reachable)
+                    cands = [c for c, ok in zip(cands, self.stack.reachable(
+                        np.array([c.endpoint(pose) for c in cands]))) if ok]
                 if cands:
                     c = cands[int(self.rng.integers(len(cands)))]
                     rec.direction, rec.choice = int(i), c.number
