@@ -5,6 +5,8 @@ from __future__ import annotations
 import heapq
 import logging
 import math
+import threading
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -470,19 +472,75 @@ def test_start_deep_in_obstacle_or_outside_is_invalid(rooms: GridMap) -> None:
     assert planner.plan(rooms, (-1.0, 2.0), GOAL).status == "start_invalid"
 
 
-def test_timeout_status_when_budget_too_small() -> None:
-    """A narrow zig-zag that RRTConnect cannot solve in 1 ms reports "timeout", not a path."""
+def _zigzag() -> GridMap:
+    """10 x 10 m: nine walls with 10 cm gaps at alternate ends (a path of ~90 m)."""
     h, w = 200, 200
     blocked = np.zeros((h, w), dtype=bool)
     for k, col in enumerate(range(20, 200, 20)):
         blocked[:, col : col + 2] = True
         gap = slice(1, 3) if k % 2 == 0 else slice(h - 3, h - 1)
         blocked[gap, col : col + 2] = False
-    g = GridMap(blocked, RES)
-    r = OMPLPlanner(PlannerConfig(time_budget=0.001, attempts=1)).plan(g, (0.5, 5.0), (9.5, 5.0))
-    assert r.status == "timeout" and not r.success
-    assert r.path.shape == (0, 2) and math.isinf(r.length) and r.goal_used == (9.5, 5.0)
-    assert math.isfinite(r.solve_ms) and r.solve_ms >= 0.0 and "rrtconnect" in r.detail
+    return GridMap(blocked, RES)
+
+
+def test_timeout_status_when_budget_too_small() -> None:
+    """A narrow zig-zag that RRTConnect cannot solve in 1 ms (or 50 iterations) reports
+    "timeout", not a path, without the grid fallback."""
+    g = _zigzag()
+    for cfg in (PlannerConfig(time_budget=0.001, attempts=1, grid_fallback=False, max_iterations=0),
+                PlannerConfig(max_iterations=50, grid_fallback=False)):
+        r = OMPLPlanner(cfg).plan(g, (0.5, 5.0), (9.5, 5.0))
+        assert r.status == "timeout" and not r.success and r.fallback == ""
+        assert r.path.shape == (0, 2) and math.isinf(r.length) and r.goal_used == (9.5, 5.0)
+        assert math.isfinite(r.solve_ms) and r.solve_ms >= 0.0 and "rrtconnect" in r.detail
+    assert "50 iterations" in r.detail
+
+
+def test_grid_fallback_plans_what_rrtconnect_misses() -> None:
+    """The zig-zag within 50 iterations: the grid's shortest path instead, collision-free,
+    from the exact start to the exact goal, and said so."""
+    g = _zigzag()
+    r = OMPLPlanner(PlannerConfig(max_iterations=50)).plan(g, (0.5, 5.0), (9.5, 5.0))
+    assert r.success and r.status == "ok" and r.fallback == "grid" and "grid path" in r.detail
+    np.testing.assert_allclose(r.path[0], (0.5, 5.0))
+    np.testing.assert_allclose(r.path[-1], (9.5, 5.0))
+    assert all(g.segment_free(a, b) for a, b in zip(r.path[:-1], r.path[1:]))
+    optimum = shortest_path_length(g, (0.5, 5.0), (9.5, 5.0))
+    assert optimum <= r.length <= 1.05 * optimum
+
+
+def test_attempts_stop_by_iterations_not_by_the_clock() -> None:
+    """The same problem gives the same path whatever the time budget (a guard only), and
+    under a busy machine (a thread spinning beside it)."""
+    g = _zigzag()
+    cfg = PlannerConfig(max_iterations=3000, grid_fallback=False)
+    paths = []
+    for budget in (5.0, 50.0):
+        paths.append(OMPLPlanner(replace(cfg, time_budget=budget)).plan(g, (0.5, 1.0), (3.5, 9.0)))
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            sum(range(1000))
+
+    busy = [threading.Thread(target=spin) for _ in range(2)]
+    for t in busy:
+        t.start()
+    try:
+        paths.append(OMPLPlanner(cfg).plan(g, (0.5, 1.0), (3.5, 9.0)))
+    finally:
+        stop.set()
+        for t in busy:
+            t.join()
+    assert len({r.status for r in paths}) == 1
+    for r in paths[1:]:
+        np.testing.assert_array_equal(r.path, paths[0].path)
+
+
+def test_max_iterations_is_validated() -> None:
+    for bad in (-1, 2.5, True, "10"):
+        with pytest.raises(ValueError, match="max_iterations"):
+            PlannerConfig(max_iterations=bad)
 
 
 def test_start_at_and_beyond_the_grid_edges() -> None:

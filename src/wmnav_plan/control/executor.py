@@ -60,7 +60,9 @@ from .drive import Driver, ExecutionOutcome, ExecutionReport, PolarAction, Stopw
 class ExecutorConfig:
     """Settings of `OptimisingExecutor`."""
 
-    planner: PlannerConfig = field(default_factory=lambda: PlannerConfig(time_budget=0.5))
+    planner: PlannerConfig = field(default_factory=lambda: PlannerConfig(time_budget=2.0))
+    """OMPL (attempts stop by iteration count; the 2 s budget only guards a machine far
+    slower than this one, so that plans do not depend on the load)."""
     trajopt: TrajOptConfig = field(default_factory=TrajOptConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
     unknown_is_free: bool = True
@@ -261,6 +263,8 @@ class OptimisingExecutor:
             return "start_blocked" if plan.status == "start_invalid" else "no_path"
         rep.goal_used = plan.goal_used
         rep.planned_paths.append(plan.path)
+        if plan.fallback:
+            rep.count_fallback(f"ompl_{plan.fallback}")
         if math.hypot(plan.goal_used[0] - p.x, plan.goal_used[1] - p.y) < cfg.goal_tolerance:
             return "reached"
         if not self._turn_first(plan.path, rep):

@@ -138,8 +138,11 @@ def cell_distances(free: np.ndarray, resolution: float, start: tuple[int, int],
     return dist.reshape(h, w), pred.reshape(h, w)
 
 
-def shortest_path(grid: GridMap, start: tuple[float, float], goal: tuple[float, float]) -> GridPath:
-    """Shortest collision-free path between two valid world points (metres).
+def shortest_path(grid: GridMap, start: tuple[float, float], goal: tuple[float, float],
+                  refine: bool = True) -> GridPath:
+    """Shortest collision-free path between two valid world points (metres); without
+    `refine`, only string-pulled (both ways), no vertex tightening: a few per cent longer
+    around corners, and tens of times cheaper in narrow passages.
 
     Raises ValueError when start or goal is not a valid (free-cell) point."""
     for name, p in (("start", start), ("goal", goal)):
@@ -173,7 +176,8 @@ def shortest_path(grid: GridMap, start: tuple[float, float], goal: tuple[float, 
     raw = polyline_length(pts)
     smooth = _string_pull(grid, pts)
     smooth = _string_pull(grid, smooth[::-1])[::-1]  # a backward pass removes leftovers
-    smooth = _refine(grid, smooth, 2.0 * grid.resolution)
+    if refine:
+        smooth = _refine(grid, smooth, 2.0 * grid.resolution)
     return GridPath(smooth, polyline_length(smooth), raw)
 
 

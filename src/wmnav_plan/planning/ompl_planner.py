@@ -20,8 +20,16 @@ Start and goal handling, before OMPL is called:
 Unknown cells are the caller's choice; see `wmnav_plan.planning.gridmap` (recommended:
 unknown = free for exploration goals, and replan).
 
-OMPL's random numbers are process-global: with ``seed`` set, `plan` reseeds them before each
-problem, which makes results repeatable but also reseeds any other OMPL user in the process.
+Repeatability. OMPL's random numbers are process-global: with ``seed`` set, `plan` reseeds
+them before each problem (which also reseeds any other OMPL user in the process). A seed is
+not enough: an attempt stopped by the clock finds a path or not depending on how loaded the
+machine is (measured: the same ProcTHOR episode, run twice side by side, planned 1.1-1.2 s
+attempts in some steps and drove different paths from step 18 on). So "rrtconnect" attempts
+stop after ``max_iterations`` planner iterations, and the time budget is only a guard; the
+first attempt that finds nothing ends the attempts, and with ``grid_fallback`` the path is
+then the grid's shortest one (`planning.grid_search`, Dijkstra + string pulling): a narrow
+passage that sampling misses is still planned through, at a cost bounded by the grid, and
+the same way on every machine (`PlanResult.fallback` says so).
 Problems are solved one at a time per process (a lock), so planners on several threads (the
 eval's episodes in flight) still draw each problem's numbers from its own seed.
 An `OMPLPlanner` is not thread-safe; `solve` releases the GIL while it runs.
@@ -41,6 +49,7 @@ from ompl import geometric as og
 from ompl import util as ou
 
 from wmnav_plan.grid import densify, polyline_length
+from wmnav_plan.planning.grid_search import shortest_path
 from wmnav_plan.planning.gridmap import FINE_SUBDIVISION, GridMap
 
 log = logging.getLogger(__name__)
@@ -59,7 +68,14 @@ class PlannerConfig:
     """One of "rrtconnect" (first solution, then simplify), "rrtstar", "informed_rrtstar"
     (both asymptotically optimal: they use the whole time budget)."""
     time_budget: float = 1.0
-    """Planner time limit per `plan` call, seconds (simplification comes on top)."""
+    """Planner time limit per `plan` call, seconds (simplification comes on top); for
+    "rrtconnect" with max_iterations, each attempt's guard only (see module doc)."""
+    max_iterations: int = 10000
+    """"rrtconnect": an attempt stops after this many planner iterations (about 0.1 s on
+    this machine, on a house-sized grid), so that its result does not depend on the clock;
+    0 = by time_budget alone."""
+    grid_fallback: bool = True
+    """When OMPL finds no path, plan the grid's shortest path instead (module doc)."""
     attempts: int = 4
     """Independent solve + simplify rounds per `plan`; the shortest result is kept. Guards
     "rrtconnect" against a poor first homotopy class. For "rrtconnect" each attempt may use
@@ -100,6 +116,8 @@ class PlannerConfig:
             raise ValueError(f"interpolation_spacing must be > 0 m, got {self.interpolation_spacing}")
         if self.attempts < 1:
             raise ValueError(f"attempts must be >= 1, got {self.attempts}")
+        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, int) or self.max_iterations < 0:
+            raise ValueError(f"max_iterations must be an integer >= 0, got {self.max_iterations!r}")
         if self.ompl_log_level not in _LOG_LEVELS:
             raise ValueError(f"ompl_log_level must be one of {tuple(_LOG_LEVELS)}, got {self.ompl_log_level!r}")
         if self.seed is not None and self.seed <= 0:
@@ -131,6 +149,8 @@ class PlanResult:
     start_escaped: bool = False
     detail: str = ""
     """Human-readable explanation of a failure or adjustment."""
+    fallback: str = ""
+    """"grid" when OMPL found nothing and the path is the grid's shortest one, else ""."""
 
     @property
     def success(self) -> bool:
@@ -140,6 +160,19 @@ class PlanResult:
 
 def _xy(p: np.ndarray) -> tuple[float, float]:
     return (round(float(p[0]), 4), round(float(p[1]), 4))
+
+
+def _iteration_limit(n: int) -> ob.PlannerTerminationCondition:
+    """A termination condition true from its (n + 1)-th evaluation on: OMPL's planners
+    evaluate it once per iteration, so it counts iterations."""
+    calls = 0
+
+    def done() -> bool:
+        nonlocal calls
+        calls += 1
+        return calls > n
+
+    return ob.PlannerTerminationCondition(done)
 
 
 _SOLVE_LOCK = threading.Lock()
@@ -186,19 +219,25 @@ class OMPLPlanner:
         goal_used = (float(g[0]), float(g[1]))
 
         # --- plan
+        fallback = ""
         if grid.segment_free(s, g):
             vertices = np.stack([s, g])
         else:
             with _SOLVE_LOCK:
                 vertices = self._solve(grid, s, g)
+            if vertices is None and cfg.grid_fallback:
+                found = shortest_path(grid, (float(s[0]), float(s[1])), (float(g[0]), float(g[1])), refine=False)
+                if found.found:
+                    vertices, fallback = found.path, "grid"
+                    log.info("plan: %s found nothing; the grid's shortest path instead", cfg.planner)
             if vertices is None:
-                return fail("timeout", f"{cfg.planner} found no exact solution in {cfg.time_budget} s",
-                            goal_used)
+                return fail("timeout", f"{cfg.planner} found no exact solution ({self._limit_text()})"
+                            + ("; nor the grid" if cfg.grid_fallback else ""), goal_used)
         if prefix:
             vertices = np.vstack([prefix[0][None], vertices])
         path = densify(vertices, cfg.interpolation_spacing)
         status = "start_escaped" if escaped else ("goal_snapped" if snapped else "ok")
-        details = []
+        details = [f"{cfg.planner} found nothing ({self._limit_text()}): grid path"] if fallback else []
         if escaped:
             details.append(f"start escaped {float(np.hypot(*(s - prefix[0]))):.3f} m to {_xy(s)}")
         if snapped:
@@ -206,8 +245,14 @@ class OMPLPlanner:
         return PlanResult(
             status=status, path=path, length=polyline_length(path), solve_ms=1e3 * (time.perf_counter() - t0),
             goal_used=goal_used, start_used=(float(s[0]), float(s[1])), waypoints=vertices,
-            goal_snapped=snapped, start_escaped=escaped, detail="; ".join(details),
+            goal_snapped=snapped, start_escaped=escaped, detail="; ".join(details), fallback=fallback,
         )
+
+    def _limit_text(self) -> str:
+        cfg = self.config
+        if cfg.planner == "rrtconnect" and cfg.max_iterations > 0:
+            return f"{cfg.max_iterations} iterations"
+        return f"{cfg.time_budget} s"
 
     def reachable(self, grid: GridMap, start: tuple[float, float], goals) -> np.ndarray:
         """bool (N,): for each goal (N, 2) world metres, whether `plan` from `start` would get
@@ -333,17 +378,25 @@ class OMPLPlanner:
         best: np.ndarray | None = None
         best_len = math.inf
         anytime = cfg.planner != "rrtconnect"
+        counted = not anytime and cfg.max_iterations > 0
         for attempt in range(cfg.attempts):
-            # RRTConnect stops at its first solution: every attempt runs (each capped by the
-            # whole budget), so the result does not depend on how loaded the machine is.
-            # The anytime planners share the budget and are only as repeatable as the clock.
+            # RRTConnect stops at its first solution: every attempt runs, each stopped by its
+            # iteration count (the clock only as a guard), so the result does not depend on
+            # how loaded the machine is. The anytime planners share the budget and are only
+            # as repeatable as the clock.
             remaining = deadline - time.perf_counter() if anytime else cfg.time_budget
             if remaining <= 0.0:
                 break
             if attempt:
                 ss.clear()
-            ss.solve(remaining)
+            if counted:
+                ss.solve(ob.plannerOrTerminationCondition(_iteration_limit(cfg.max_iterations),
+                                                          ob.timedPlannerTerminationCondition(remaining)))
+            else:
+                ss.solve(remaining)
             if not ss.haveExactSolutionPath():
+                if counted:
+                    break  # the next attempts would cost as much again; the grid decides
                 continue
             if cfg.simplify:
                 ss.simplifySolution(cfg.simplify_budget)
