@@ -491,3 +491,57 @@ def test_reachable_says_which_goals_the_planner_would_refuse():
     rep = ex.execute(PolarAction(math.hypot(4.0, 3.0), math.atan2(3.0, 4.0)))  # to (2, 2)
     assert rep.reason == "no_path" and "walled off" in rep.detail
     assert NaiveExecutor(Driver(robot, ekf)).reachable(goals).tolist() == [True] * 4
+
+
+# -- clearance band ------------------------------------------------------------------------
+def _wall_distance(occ, path):
+    """Metres from each path point to the nearest occupied cell centre of `occ`."""
+    cells = np.argwhere(occ.state == 1)
+    centres = np.column_stack([occ.origin[0] + (cells[:, 1] + 0.5) * occ.resolution,
+                               occ.origin[1] + (cells[:, 0] + 0.5) * occ.resolution])
+    return np.min(np.hypot(path[:, None, 0] - centres[None, :, 0], path[:, None, 1] - centres[None, :, 1]), axis=1)
+
+
+def test_paths_keep_the_clearance_margin_through_a_door_where_there_is_room():
+    """A wall at x = 1 with a 1.0 m door (y -0.5..0.5); the goal beyond it, level with the
+    start 2 m below the door: the path turns round the lower jamb, grazing its inflation
+    without the band, and keeps the band's extra clearance with it (no fallback)."""
+    walls = [(1.0, -5.0, 1.1, -0.5), (1.0, 0.5, 1.1, 5.0)]
+    robot = KinematicRobot(Pose2D(0.3, -2.0, 0.0))
+    in_band = {}
+    for margin in (0.0, 0.05):
+        ex = make(robot, open_map(walls), clearance_margin=margin)
+        grid, plan, fell_back = ex.plan((1.8, -2.0))
+        assert plan.status == "ok" and not fell_back
+        narrow = ex.grid(extra=(1.8, -2.0))
+        away = [pt for pt in plan.path if min(math.dist(pt, (0.3, -2.0)), math.dist(pt, (1.8, -2.0))) > 0.6]
+        in_band[margin] = sum(narrow.clearance()[narrow.to_cell(*pt)] <= 0.05 + 1e-9 for pt in away)
+        assert min(_wall_distance(ex.occupancy, np.asarray(away))) > OccupancyConfig().inflation_radius
+    assert in_band[0.0] > 0 and in_band[0.05] == 0
+
+
+def test_a_goal_by_an_obstacle_is_planned_to_exactly_and_a_gap_only_the_inflation_passes():
+    """A goal 0.3 m from a box (inside the band, within the release radius) is planned to
+    itself, not snapped; a 0.6 m gap the band closes is planned through on the inflation
+    alone (a counted fallback)."""
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
+    ex = make(robot, open_map([(2.0, -0.5, 2.4, 0.5)]))
+    grid, plan, fell_back = ex.plan((1.95 - 0.3, 0.0))
+    assert plan.status == "ok" and not fell_back and plan.goal_used == pytest.approx((1.65, 0.0))
+    # two walls across x = 1.5 leaving a gap of ~0.6 m at y 0..0.6; the goal beyond it
+    ex = make(robot, open_map([(1.5, -5.0, 1.6, -0.05), (1.5, 0.6, 1.6, 5.0)]))
+    goal = (3.0, 0.25)
+    grid, plan, fell_back = ex.plan(goal)
+    assert fell_back and plan.status == "ok" and plan.goal_used == pytest.approx(goal)
+    assert grid.free_components()[grid.to_cell(1.55, 0.25)]  # open on the inflation alone
+    assert not ex._with_clearance(grid, ((0.0, 0.0), goal)).free_components()[grid.to_cell(1.55, 0.25)]
+    rep = ex.execute(PolarAction(math.hypot(*goal), math.atan2(goal[1], goal[0])))
+    assert rep.reached and rep.fallbacks.get("clearance") == 1
+
+
+def test_clearance_margin_zero_plans_on_the_inflation_alone():
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
+    ex = make(robot, open_map([(1.0, -5.0, 1.1, -0.5), (1.0, 0.5, 1.1, 5.0)]), clearance_margin=0.0)
+    grid, plan, fell_back = ex.plan((1.8, -2.0))
+    np.testing.assert_array_equal(grid.blocked, ex.grid(extra=(1.8, -2.0)).blocked)
+    assert not fell_back and plan.success
