@@ -216,9 +216,9 @@ def test_inflation_radius(room_map):
     dist = ndimage.distance_transform_edt(~occ) * cfg.resolution
     np.testing.assert_array_equal(m.inflated, dist <= cfg.inflation_radius + 0.5 * cfg.resolution + 1e-9)
     # Next to the box front (x = 1.6): the robot centre is blocked up to the inflation radius
-    # (0.18 m robot + 0.05 m margin) away, and free beyond it.
-    assert cfg.inflation_radius == pytest.approx(0.23)
-    assert not m.is_free(1.6 - 0.2, 0.65) and m.is_free(1.6 - 0.35, 0.65)
+    # (0.18 m robot + 0.10 m margin) away, and free beyond it.
+    assert cfg.inflation_radius == pytest.approx(0.28)
+    assert not m.is_free(1.6 - 0.27, 0.65) and m.is_free(1.6 - 0.4, 0.65)
     assert m.is_free(0.5, 0.5, unknown_is_free=True) is True
     assert m.free_mask().sum() > 0 and not m.free_mask()[m.inflated].any()
 

@@ -16,17 +16,6 @@ continues into the unknown cells beside it; planned as free, a path through them
 (generated episode 7, the first contact of issue 13: a 3.3 m approach past a door frame, the
 pose estimate 0.04 m off).
 
-Clearance: paths keep `clearance_margin` beyond the map's inflation where there is room, except
-within `clearance_release` of the start and the goal, where only the inflation applies (a robot
-standing by furniture, a goal beside the object it approaches); when that grid gives no plan, or
-only one to a snapped goal or from an escaped start, the plan is made on the inflation alone
-(counted as a "clearance" fallback). Door jambs are where the map is least exact (a face seen
-edge-on falls between the sampled rays: one cell short of the true face) and the pose estimate
-drifts 5-10 cm between fixes: with the inflation's one cell of margin alone the robot's disc
-touched jambs it passed (generated ep 10 at 3622a1c; ProcTHOR ep 13, the estimate 9 cm off);
-a second cell of inflation everywhere avoided them but kept the robot from objects it had to
-stop by (generated SPL 0.54 -> 0.42 on 30 episodes).
-
 Turning first: when the planned path leaves in a direction more than `turn_first_deg` from the
 robot's heading, the robot turns in place to it before the trajectory starts. Otherwise the
 optimised trajectory (free within its trust discs, up to trust_radius_max wide where the map
@@ -60,7 +49,7 @@ import numpy as np
 
 from wmnav_plan.perception.occupancy import OccupancyMap
 from wmnav_plan.planning.gridmap import GridMap
-from wmnav_plan.planning.ompl_planner import OMPLPlanner, PlannerConfig, PlanResult
+from wmnav_plan.planning.ompl_planner import OMPLPlanner, PlannerConfig
 from wmnav_plan.planning.trajopt import TrajectoryOptimizer, TrajOptConfig, time_parametrize
 from wmnav_plan.control.mpc import MPCConfig, MPCController, TimedReference
 
@@ -86,11 +75,6 @@ class ExecutorConfig:
     (stuck, false-positive stop; SR 1.00 -> 0.80, SPL 0.581 -> 0.461, bench/collisions.py)."""
     goal_tolerance: float = 0.1
     """Reached when the pose estimate is this close to the (snapped) goal, metres."""
-    clearance_margin: float = 0.05
-    """Paths keep this much more than the map's inflation from mapped obstacles where there
-    is room (see module docstring), metres; 0 = off."""
-    clearance_release: float = 0.6
-    """Within this of the start and of the goal only the map's inflation applies, metres."""
     recheck_s: float | None = 1.0
     """Capture and integrate the forward view this often while driving, seconds (None = off)."""
     look_into_unknown: bool = True
@@ -152,33 +136,17 @@ class OptimisingExecutor:
         self.plan_grids: list[GridMap] = []
 
     # ------------------------------------------------------------------ public
-    def grid(self, extra: tuple[float, float] | None = None, *more: tuple[float, float],
-             release: tuple[tuple[float, float], ...] = ()) -> GridMap:
+    def grid(self, extra: tuple[float, float] | None = None, *more: tuple[float, float]) -> GridMap:
         """The planning grid from the occupancy map (inflated obstacles; unknown per config),
-        padded to contain `extra` (and any `more` points; world metres) where they lie outside.
-        With `release` points (world metres): also the cells within clearance_margin of a
-        blocked one, except within clearance_release of a release point (module docstring)."""
-        occ, cfg = self.occupancy, self.config
-        blocked = occ.inflated_unknown_edge(cfg.plan_unknown_edge if cfg.unknown_is_free else 0.0)
-        if not cfg.unknown_is_free:
+        padded to contain `extra` (and any `more` points; world metres) where they lie outside."""
+        occ = self.occupancy
+        blocked = occ.inflated_unknown_edge(self.config.plan_unknown_edge if self.config.unknown_is_free else 0.0)
+        if not self.config.unknown_is_free:
             blocked |= occ.state < 0
         origin = occ.origin
         for pt in ((extra,) if extra is not None else ()) + more:
-            blocked, origin = _pad_to(blocked, origin, occ.resolution, pt, fill=not cfg.unknown_is_free)
-        return self._with_clearance(GridMap(blocked, occ.resolution, origin), release)
-
-    def _with_clearance(self, grid: GridMap, release: tuple[tuple[float, float], ...]) -> GridMap:
-        """`grid` with its cells within clearance_margin of a blocked one blocked too, except
-        within clearance_release of the `release` points; `grid` itself when that adds none."""
-        cfg = self.config
-        if not release or cfg.clearance_margin <= 0.0:
-            return grid
-        band = (grid.clearance() <= cfg.clearance_margin + 1e-9) & ~grid.blocked
-        (h, w), res, (x0, y0) = grid.shape, grid.resolution, grid.origin
-        xs, ys = x0 + (np.arange(w) + 0.5) * res, y0 + (np.arange(h) + 0.5) * res
-        for rx, ry in release:
-            band &= ((xs[None, :] - rx) ** 2 + (ys[:, None] - ry) ** 2) > cfg.clearance_release ** 2
-        return GridMap(grid.blocked | band, res, grid.origin) if band.any() else grid
+            blocked, origin = _pad_to(blocked, origin, occ.resolution, pt, fill=not self.config.unknown_is_free)
+        return GridMap(blocked, occ.resolution, origin)
 
     def reachable(self, goals) -> np.ndarray:
         """bool (N,): for each goal (N, 2) world metres, whether planning to it from the pose
@@ -283,30 +251,13 @@ class OptimisingExecutor:
         self.occupancy.integrate(view, self.driver.pose)
         rep.looks += 1
 
-    def plan(self, goal: tuple[float, float]) -> tuple[GridMap, PlanResult, bool]:
-        """Plan from the pose estimate to `goal`: on the grid with the clearance band, or on
-        the inflation alone when that gives no plan, or one to a snapped goal or from an
-        escaped start (module docstring). Returns (grid, plan, whether it fell back)."""
-        p = self.driver.pose
-        start = (p.x, p.y)
-        narrow = self.grid(extra=goal)
-        wide = self._with_clearance(narrow, (start, goal))
-        plan = self.planner.plan(wide, start, goal)
-        if plan.status == "ok" or wide is narrow:
-            return wide, plan, False
-        first_ms = plan.solve_ms
-        plan = self.planner.plan(narrow, start, goal)
-        plan.solve_ms += first_ms
-        return narrow, plan, True
-
     def _plan_and_track(self, goal: tuple[float, float], rep: ExecutionReport) -> str:
         d, cfg = self.driver, self.config
-        grid, plan, fell_back = self.plan(goal)
         p = d.pose
+        grid = self.grid(extra=goal)
+        plan = self.planner.plan(grid, (p.x, p.y), goal)
         rep.ompl_ms.append(plan.solve_ms)
         self.plan_grids.append(grid)
-        if fell_back:
-            rep.count_fallback("clearance")
         if not plan.success:
             rep.detail += f" plan: {plan.status} {plan.detail};"
             return "start_blocked" if plan.status == "start_invalid" else "no_path"

@@ -94,10 +94,12 @@ class OccupancyConfig:
     """Upper clamp of the log-odds."""
     robot_radius: float = RobotSpec().radius
     """Robot footprint radius, metres."""
-    inflation_margin: float = 0.05
-    """Safety margin added to the robot radius for the inflated layer, metres (one cell of
-    the default grid: the hard limit; the executor's paths keep a second cell where there
-    is room, control.executor `clearance_margin`)."""
+    inflation_margin: float = 0.10
+    """Safety margin added to the robot radius for the inflated layer, metres: two cells of
+    the default grid. The map can place a face one cell short of the true one (a door jamb
+    seen edge-on: its corner falls between the sampled rays), and one cell of margin (0.05)
+    then left the robot's disc touching the jamb while tracking a path through mapped free
+    space; doors (>= 0.9 m) keep a navigable span of about 0.3 m."""
     clear_footprint: bool = True
     """Mark the cells under the robot (robot_radius) free at every view."""
     explored_range: float = 1.7
