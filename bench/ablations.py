@@ -21,7 +21,10 @@ Every (set, agent[, hallucination rate]) cell is an eval directory OUT/runs/<set
 (config.toml, episodes.jsonl streamed one line per finished episode, results.json), run by
 the eval machinery (experiment.eval_runner: same seeds, same rows as `wmnav-plan eval`), all
 cells' episodes in one pool of --workers processes; `wmnav-plan report` reads any of them.
-A killed run keeps its rows; rerun the same command with --resume to finish it.
+A killed run keeps its rows; rerun the same command with --resume to finish it. Each cell
+records the code that ran it (code.json: commit, dirty, a hash of the uncommitted diff);
+--resume from other code (another commit or another diff) is refused unless --mixed-code, so
+one table's rows come from one version (a cell's config.toml compares only the settings).
 
 Writes to OUT: results.json (per set and agent: SR, SPL, soft SPL with 95% intervals, failure
 causes, steps, VLM calls, collisions, oscillation, false-positive stops; the settings, the
@@ -35,6 +38,7 @@ OfflineVLMConfig.false_detection_prob, per judgement of a view without the goal)
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import logging
 import math
@@ -307,10 +311,54 @@ def make_cells(args: argparse.Namespace, s: dict[str, Any]) -> tuple[list[Cell],
     return cells, jobs
 
 
-def open_cells(cells: list[Cell], jobs: dict[str, list], resume: bool) -> list:
-    """Open each cell's eval directory (its finished rows kept when resuming) and return the
-    jobs still to run, episode by episode across the cells (a killed run has every cell
-    about equally far)."""
+CODE = "code.json"
+"""Per cell: the commit (and dirty flag) of the checkout whose code ran its rows."""
+
+
+def check_code(out: Path, code: dict[str, Any], has_rows: bool, mixed_ok: bool) -> None:
+    """Refuse (BenchError) to add rows to a cell run by other code (see module doc); write
+    the cell's code.json when it has none."""
+    path = out / CODE
+    old = None
+    if path.exists():
+        try:
+            old = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as e:
+            raise BenchError(f"{path}: unreadable ({e})") from None
+    if has_rows and not mixed_ok:
+        if old is None:
+            raise BenchError(f"{out} holds rows but no {CODE}: which code ran them is unknown; resume with "
+                             f"--mixed-code to add rows anyway, or choose another --out")
+        if not _same_code(old, code):
+            def name(c):
+                if "mixed" in c:
+                    return "of several versions (--mixed-code)"
+                return f"{str(c.get('commit'))[:12]}{' (dirty)' if c.get('dirty') else ''}"
+            raise BenchError(f"{out} holds rows of code {name(old)}, this checkout is {name(code)}: resume from "
+                             f"that code, or pass --mixed-code to mix them")
+    if has_rows and old is not None and not _same_code(old, code):  # mixed, as asked
+        write_json_atomic(path, {"commit": None, "dirty": None, "diff_sha1": None,
+                                 "mixed": old.get("mixed", [old]) + [code]})
+    elif old is None or not has_rows:
+        out.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(path, code)
+
+
+def _same_code(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    return "mixed" not in a and all(a.get(k) == b.get(k) for k in ("commit", "dirty", "diff_sha1"))
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    from wmnav_plan.experiment.eval_store import write_atomic
+
+    write_atomic(path, json.dumps(obj, indent=1) + "\n")
+
+
+def open_cells(cells: list[Cell], jobs: dict[str, list], resume: bool, code: dict[str, Any] | None = None,
+               mixed_ok: bool = False) -> list:
+    """Open each cell's eval directory (its finished rows kept when resuming; `check_code`
+    with `code`, the checkout's commit) and return the jobs still to run, episode by
+    episode across the cells (a killed run has every cell about equally far)."""
     from wmnav_plan.cli.eval_cmd import config_diff, config_toml
     from wmnav_plan.experiment.eval_runner import EpisodeJob
     from wmnav_plan.experiment.eval_store import EvalStore, StoreError
@@ -318,10 +366,15 @@ def open_cells(cells: list[Cell], jobs: dict[str, list], resume: bool) -> list:
     todo: list[tuple[int, int, Any]] = []
     for ci, c in enumerate(cells):
         c.store = EvalStore(c.out)
+        rows_file = c.store.episodes_path
+        if code is not None and resume:  # before the store rewrites anything in the cell
+            check_code(c.out, code, rows_file.exists() and rows_file.stat().st_size > 0, mixed_ok)
         try:
             done = c.store.open(config_toml(c.config), resume, lambda old, cfg=c.config: config_diff(cfg, old))
         except StoreError as e:
             raise BenchError(str(e)) from None
+        if code is not None and not resume:
+            check_code(c.out, code, False, mixed_ok)
         ids = {j.episode.episode_id for j in jobs[c.set]}
         c.rows = {r["episode_id"]: r for r in done if r["episode_id"] in ids}
         c.wanted = len(ids)
@@ -383,15 +436,19 @@ def summarise(rows: list[dict]) -> dict[str, Any]:
 
 
 def git_commit() -> dict[str, Any]:
-    """The checkout's commit and whether its tracked files differ from it."""
+    """The checkout's commit, whether its tracked files differ from it, and a hash of that
+    difference (so that a dirty checkout is still told apart from another)."""
     try:
-        sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True,
-                             check=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, check=True, timeout=10).stdout.strip()
+        def git(*a: str) -> str:
+            return subprocess.run(["git", "-C", str(ROOT), *a], capture_output=True, text=True, check=True,
+                                  timeout=30).stdout
+
+        sha = git("rev-parse", "HEAD").strip()
+        dirty = git("status", "--porcelain", "--untracked-files=no").strip()
+        diff = hashlib.sha1(git("diff", "HEAD").encode()).hexdigest() if dirty else None
     except (OSError, subprocess.SubprocessError):
-        return {"commit": None, "dirty": None}
-    return {"commit": sha, "dirty": bool(dirty)}
+        return {"commit": None, "dirty": None, "diff_sha1": None}
+    return {"commit": sha, "dirty": bool(dirty), "diff_sha1": diff}
 
 
 def build_results(cells: list[Cell], settings: dict[str, Any]) -> dict[str, Any]:
@@ -626,6 +683,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sweep-agents", default="",
                     help="comma list of the presets swept (default: every preset in --agents)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out, skipping finished episodes")
+    ap.add_argument("--mixed-code", action="store_true",
+                    help="with --resume: add rows to cells that other code (another commit or diff) ran")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     from wmnav_plan.cli.eval_cmd import EvalError
@@ -636,7 +695,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         s = resolve(args)
         cells, jobs = make_cells(args, s)
-        todo = open_cells(cells, jobs, args.resume)
+        todo = open_cells(cells, jobs, args.resume, git_commit(), args.mixed_code)
     except (BenchError, EvalError, HouseError, EpisodeError) as e:
         print(f"ablations: {' '.join(str(e).split())}", file=sys.stderr)
         return 2

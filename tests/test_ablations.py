@@ -220,6 +220,7 @@ def test_end_to_end_two_short_episodes_and_resume(abl, tmp_path, capsys):
         assert a["oscillation"]["rows_without"] == 0 and a["oscillation"]["moves"] >= 0
     rows = [json.loads(line) for line in (out / "runs" / "generated" / "f" / "episodes.jsonl").read_text().splitlines()]
     assert len(rows) == 1 and "job" not in rows[0] and "oscillation" in rows[0] and "moves" in rows[0]
+    assert json.loads((out / "runs" / "generated" / "f" / "code.json").read_text())["commit"] == res["commit"]
     for name in ("ablations.md", "ablations.png"):
         assert (out / name).stat().st_size > 0
     # the cells are eval directories: `wmnav-plan report` reads them
@@ -241,3 +242,36 @@ def test_error_bars_never_negative(abl):
     v, lo, hi = abl._errorbar({"mean": 1.0, "ci95": [0.8, 1.0 - 1e-15]})
     assert (v, hi) == (1.0, 0.0) and lo == pytest.approx(0.2)
     assert abl._errorbar({"mean": 0.5, "ci95": [0.4, 0.7]})[1:] == pytest.approx((0.1, 0.2))
+
+
+def test_resume_refuses_rows_of_other_code(abl, tmp_path):
+    """A cell records the code that ran it; resuming it from another commit or another
+    uncommitted diff is refused (a clear BenchError) unless mixing is asked for, which the
+    cell then records."""
+    cell = tmp_path / "cell"
+    here = {"commit": "a" * 40, "dirty": False, "diff_sha1": None}
+    abl.check_code(cell, here, has_rows=False, mixed_ok=False)  # a new cell: recorded
+    assert json.loads((cell / abl.CODE).read_text()) == here
+    abl.check_code(cell, here, has_rows=True, mixed_ok=False)  # the same code resumes
+    other = {"commit": "b" * 40, "dirty": False, "diff_sha1": None}
+    dirty = {"commit": "a" * 40, "dirty": True, "diff_sha1": "c" * 40}
+    for code in (other, dirty):
+        with pytest.raises(abl.BenchError, match="holds rows of code aaaaaaaaaaaa, this checkout is"):
+            abl.check_code(cell, code, has_rows=True, mixed_ok=False)
+    assert json.loads((cell / abl.CODE).read_text()) == here  # untouched by a refusal
+    abl.check_code(cell, dirty, has_rows=True, mixed_ok=True)
+    assert json.loads((cell / abl.CODE).read_text())["mixed"] == [here, dirty]
+    with pytest.raises(abl.BenchError, match="of several versions"):  # mixed stays mixed
+        abl.check_code(cell, here, has_rows=True, mixed_ok=False)
+    legacy = tmp_path / "legacy"  # rows written before cells recorded their code
+    legacy.mkdir()
+    with pytest.raises(abl.BenchError, match="no code.json"):
+        abl.check_code(legacy, here, has_rows=True, mixed_ok=False)
+    abl.check_code(legacy, here, has_rows=False, mixed_ok=False)  # an empty cell is just taken
+    assert json.loads((legacy / abl.CODE).read_text()) == here
+
+
+def test_git_commit_names_a_dirty_diff(abl):
+    code = abl.git_commit()
+    assert set(code) == {"commit", "dirty", "diff_sha1"}
+    assert (code["diff_sha1"] is None) == (not code["dirty"])
