@@ -313,7 +313,8 @@ def test_frontier_sectors_value_a_later_small_group_by_its_own_cells():
     state[1:61, 1:81] = 0
     state[0, 11:71] = -1        # the south wall's 3 m gap: the first frontier cells in raster order
     state[40:52, 81] = -1       # a 0.6 m gap in the east wall
-    occ = OccupancyMap.from_layout(state, ORIGIN)
+    # sized for a 0.23 m inflation radius (robot 0.18 + one cell of margin)
+    occ = OccupancyMap.from_layout(state, ORIGIN, OccupancyConfig(inflation_margin=0.05))
     fr = frontier_mask(occ)
     labels = ndimage.label(fr, structure=np.ones((3, 3), int))[0]
     east_cells = np.argwhere(fr[:, 75:]) + [0, 75]

@@ -295,7 +295,8 @@ def _sofa_scene(height: float = np.inf):
     just behind it, seen from close by; the robot at (0, 0), turned."""
     state = np.zeros((80, 100), np.int8)
     state[30:50, 40:54] = 1
-    occ = OccupancyMap.from_layout(state, _at(-1.0, -2.0))
+    # the scene is sized for a 0.23 m inflation radius (robot 0.18 + one cell of margin)
+    occ = OccupancyMap.from_layout(state, _at(-1.0, -2.0), OccupancyConfig(inflation_margin=0.05))
     occ.top_heights[state == 1] = height
     mem = GoalMemory()
     mem.add(_at(2.0, 0.0), 0, seen_from=_at(1.9, 0.6))
