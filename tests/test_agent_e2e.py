@@ -113,7 +113,7 @@ def test_text_image_memory_sends_the_trajectory_map_and_the_offline_vlm_reads_it
 
     from wmnav_sim.house.generator import GeneratorConfig, generate_house
 
-    from wmnav_plan.vlm.offline_memory import read_map
+    from wmnav_plan.vlm.offline_memory import MemoryMapConfig, read_map
     from wmnav_plan.vlm.prompt_reading import map_span
     from wmnav_plan.vocabulary import PANORAMA_ANGLES
 
@@ -151,5 +151,7 @@ def test_text_image_memory_sends_the_trajectory_map_and_the_offline_vlm_reads_it
             moved += 1
             assert with_map != without
             expl = {d["angle"]: d["explanation"] for d in with_map["directions"]}
-            assert "came from this way" in expl[reading.came_from]
+            # named as the way it came exactly when the path fills enough of that direction
+            share = reading.sectors[reading.came_from].path_share
+            assert ("came from this way" in expl[reading.came_from]) == (share >= MemoryMapConfig().came_from_share)
     assert moved >= 1
