@@ -99,7 +99,10 @@ class OccupancyConfig:
     the default grid. The map can place a face one cell short of the true one (a door jamb
     seen edge-on: its corner falls between the sampled rays), and one cell of margin (0.05)
     then left the robot's disc touching the jamb while tracking a path through mapped free
-    space; doors (>= 0.9 m) keep a navigable span of about 0.3 m."""
+    space, as did a pose estimate 9 cm off. Doors (>= 0.9 m) keep a navigable span of about
+    0.3 m. The cost: objects behind others (a TV on a stand) are harder to get within the
+    stop distance of (on 30 + 30 benchmark episodes, preset f: 4 contacts -> 0, ProcTHOR SPL
+    0.48 -> 0.54, generated SR / SPL 1.00 / 0.54 -> 0.90 / 0.42; bench/results/f_variants_20261222)."""
     clear_footprint: bool = True
     """Mark the cells under the robot (robot_radius) free at every view."""
     explored_range: float = 1.7

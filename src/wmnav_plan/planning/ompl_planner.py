@@ -78,9 +78,9 @@ class PlannerConfig:
     """When OMPL finds no path, plan the grid's shortest path instead (module doc)."""
     attempts: int = 4
     """Independent solve + simplify rounds per `plan`; the shortest result is kept. Guards
-    "rrtconnect" against a poor first homotopy class. For "rrtconnect" each attempt may use
-    the whole time budget (so results do not depend on machine load); the anytime planners
-    share one budget."""
+    "rrtconnect" against a poor first homotopy class. For "rrtconnect" each attempt runs
+    to max_iterations (the whole time budget as its guard), and the first one that finds
+    nothing ends the rounds; the anytime planners share one budget."""
     simplify: bool = True
     """Shortcut and smooth the solution with OMPL's path simplifier."""
     simplify_budget: float = 0.0
