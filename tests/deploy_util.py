@@ -185,7 +185,7 @@ class Proxy:
                     if not data:
                         raise OSError
                     (b if s is a else a).sendall(data)
-        except OSError:
+        except (OSError, ValueError):  # ValueError: `cut` closed a socket under select (fd -1)
             pass
         finally:
             for s in (a, b):
