@@ -535,6 +535,11 @@ def test_attempts_stop_by_iterations_not_by_the_clock() -> None:
     assert len({r.status for r in paths}) == 1
     for r in paths[1:]:
         np.testing.assert_array_equal(r.path, paths[0].path)
+    # the count, not the clock, ends an attempt: 50 iterations give up on the whole zig-zag
+    # long before a 50 s budget would
+    r = OMPLPlanner(PlannerConfig(max_iterations=50, time_budget=50.0, attempts=1, grid_fallback=False)).plan(
+        g, (0.5, 5.0), (9.5, 5.0))
+    assert r.status == "timeout" and r.solve_ms < 5000.0
 
 
 def test_max_iterations_is_validated() -> None:
