@@ -180,8 +180,8 @@ def locate(reply, view=None, pose=Pose2D(2.0, -1.0, 0.4)):
     nav = compute_navigability(view)
     backend = OneReply(reply)
     rec = StepRecord(0)
-    out = vlm_locate(VLMClient(backend), rec, ActionProposer(), view, nav, pose, "bed")
-    return out, rec, backend, view
+    look = vlm_locate(VLMClient(backend), rec, ActionProposer(), view, nav, pose, "bed")
+    return (look.point, look.chosen, look.candidates), rec, backend, view
 
 
 def test_goalvlm_sees_the_view_with_its_labels_and_the_markers():
@@ -217,6 +217,33 @@ def test_a_marker_locates_a_box_without_depth_only_near_it(du, dv, near):
     (point, chosen, _), rec, _, _ = locate({"action": m.number, "reason": "bed", "box": box})
     assert chosen.number == m.number and rec.goal_box == box
     assert (point is not None) is near and rec.goal_located_by == ("marker" if near else "")
+
+
+def test_with_no_free_floor_goalvlm_is_asked_the_marker_free_look():
+    """A bed 0.7 m ahead fills the view (the pitched camera sees no floor before it): no
+    marker can be offered, so GoalVLM gets the goal_look prompt on the unmarked view; a 1
+    with a box locates the bed by the box's depth, a 0 says "not there" but drops nothing
+    (GoalLook.rejects: what hides the floor may hide the goal); markers on free floor and a 0
+    do reject."""
+    bed = wall_view(0.7, patch=(slice(0, 120), slice(40, 120)))
+    pose = Pose2D(2.0, -1.0, 0.4)
+    assert not ActionProposer().propose_goal(compute_navigability(bed), bed, pose)
+    (point, chosen, cands), rec, backend, _ = locate({"action": 1, "reason": "a bed", "box": to_box(40, 0, 120, 120)},
+                                                     bed, pose)
+    (req,) = backend.requests
+    assert req.task == "goal_action" and "no moves are marked" in req.prompt and req.images[0].markers == ()
+    assert req.schema["properties"]["action"]["maximum"] == 1
+    assert cands == [] and chosen is None and rec.goal_located_by == "box"
+    assert math.hypot(point[0] - pose.x, point[1] - pose.y) == pytest.approx(0.7, abs=0.1)
+    nav = compute_navigability(bed)
+    for reply, present in (({"action": 1, "reason": "a bed", "box": to_box(40, 0, 120, 120)}, True),
+                           ({"action": 0, "reason": "none"}, False), ({"action": 3, "reason": "?"}, False)):
+        look = vlm_locate(VLMClient(OneReply(reply)), StepRecord(0), ActionProposer(), bed, nav, pose, "bed")
+        assert look.present is present and not look.rejects
+    floor = floor_view()
+    look = vlm_locate(VLMClient(OneReply({"action": 0, "reason": "none"})), StepRecord(0), ActionProposer(), floor,
+                      compute_navigability(floor), pose, "bed")
+    assert look.candidates and not look.present and look.rejects
 
 
 def test_the_blind_range_of_a_sighting_is_the_boxed_objects_only():

@@ -104,7 +104,7 @@ def prompt(task: str, goal: str = "bed", **fields) -> str:
     """A rendered template of the task (wmnav_plan.vlm.prompts), the text a VLM receives."""
     name = {"predict": "predict", "plan": "plan"}.get(task, task)
     defaults = {"predict": {}, "plan": {"explanation": "", "previous_subtask": ""},
-                "explore_action": {"subtask": "", "n_markers": 0}, "goal_action": {"n_markers": 0},
+                "explore_action": {"subtask": "", "n_markers": 0}, "goal_action": {"n_markers": 0}, "goal_look": {},
                 "stop": {"subtask": ""}, "predict_text_image": {"history": "", "map_span": "12"}}[fields.pop("template", name)]
     return render(fields.pop("name", name), goal=goal, **{**defaults, **fields})
 
@@ -380,6 +380,24 @@ def test_goal_action_on_the_floor_below_a_wall_tv():
     assert ask(vlm, "goal_action", image(sem, markers), goal="tv_monitor", n_markers=3)["action"] == 2
     far = ask(vlm, "goal_action", image(sem, markers[::2]), goal="tv_monitor", n_markers=2)
     assert far["action"] in (1, 2) and far["box"] == [350, 200, 650, 400]  # the TV, not the floor below
+
+
+def test_the_marker_free_look_says_whether_the_goal_is_there_and_boxes_the_nearest():
+    """goal_look (an image without markers): 1 with the box of the instance nearest the
+    bottom centre (in front of the robot), 0 without the goal; the detection noise flips it."""
+    other = 20  # a second bed, farther off (higher in the image)
+    sem = put(put(bedroom(480, 640), BED, 0.6, 1.0, 0.3, 0.7), other, 0.3, 0.4, 0.8, 0.95)
+    labels = {**LABELS, other: SemanticLabel("object", category="bed", instance="bed|2")}
+    img = VLMImage(rgb=np.zeros(sem.shape + (3,), np.uint8), semantic=sem, labels=labels)
+    look = ask(OfflineVLM(), "goal_action", img, name="goal_look", template="goal_look")
+    assert look["action"] == 1 and look["box"] == [300, 600, 700, 1000] and shape_ok("goal_action", look)
+    empty = ask(OfflineVLM(), "goal_action", image(bedroom(480, 640)), name="goal_look", template="goal_look")
+    assert empty["action"] == 0 and shape_ok("goal_action", empty)
+    missing = OfflineVLM(OfflineVLMConfig(missed_detection_prob=1.0))
+    assert ask(missing, "goal_action", img, name="goal_look", template="goal_look")["action"] == 0
+    seeing = OfflineVLM(OfflineVLMConfig(false_detection_prob=1.0))
+    assert ask(seeing, "goal_action", image(bedroom(480, 640)), name="goal_look", template="goal_look") == {
+        "action": 1, "reason": "A bed is right in front of the robot.", "box": [0, 0, 0, 0]}
 
 
 # -- stop ------------------------------------------------------------------------------------

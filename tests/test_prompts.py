@@ -36,6 +36,7 @@ FIELDS = {
     "plan": {"goal", "previous_subtask", "explanation"},
     "explore_action": {"goal", "subtask", "n_markers"},
     "goal_action": {"goal", "n_markers"},
+    "goal_look": {"goal"},
     "stop": {"goal", "subtask"},
 }
 LAYOUT = "Layout: 2x3 mosaic, angles 30 90 150 210 270 330 (row-major)"
@@ -88,9 +89,13 @@ def test_rendered_prompt_carries_its_values_and_reply_format(name):
     if task == "predict":
         assert LAYOUT in text.splitlines()
         assert len(set(out.value.scores.values())) > 2  # the example is not one repeated score
-    if task in ("explore_action", "goal_action"):
+    if name in ("explore_action", "goal_action"):
         assert "numbered 1 to 6 from left to right" in text
+    if task in ("explore_action", "goal_action"):
         assert re.search(r"\b0\b[^\n]*(turn around|not really there)", text)
+    if name == "goal_look":  # no markers: the action is yes (1) or no (0), parsed as a goal_action of one
+        assert "no moves are marked" in text and out.value.action == 1 and out.value.box is not None
+        assert parse_reply(task, json.dumps({**example, "action": 2}), n_markers=1).status != "strict"
 
 
 def test_prompts_are_short_and_self_contained():

@@ -282,8 +282,11 @@ def test_goal_reply_zero_clears_the_flag_and_drops_clusters_in_view():
 
 
 def central_marker(req, _k):
-    """GoalVLM: the marker nearest the image's centre column."""
+    """GoalVLM: the marker nearest the image's centre column; "it is there" (1) to the
+    marker-free look."""
     img = req.images[0]
+    if not img.markers:
+        return {"action": 1, "reason": "the bed is there"}
     m = min((m for m in img.markers if m.number >= 1), key=lambda m: abs(m.u - img.rgb.shape[1] / 2))
     return {"action": m.number, "reason": "at the bed"}
 
@@ -307,10 +310,32 @@ def test_stop_only_inside_the_success_region_on_a_fresh_sighting():
     stack.views = FakeStack(walls=[None, 0.6, None, None, None, None]).views
     rec = agent.step()
     assert rec.stop and rec.stop_reason == "in_success_region"
-    # that close the camera sees no floor before the bed: no markers to ask about, and the
-    # close sighting from 1.2 m is what the stop rests on
-    assert vlm.count("goal_action") == 2 and vlm.count("explore_action") == 0
+    # that close the camera sees no floor before the bed: no markers to ask about, so GoalVLM
+    # is asked the marker-free look; its "there" (no box: nothing new located) and the close
+    # sighting from 1.2 m are what the stop rests on
+    assert vlm.count("goal_action") == 3 and vlm.count("explore_action") == 0
+    assert "no moves are marked" in vlm.requests[-1].prompt and vlm.requests[-1].images[0].markers == ()
     assert len(agent.goals.clusters) == 1 and len(agent.goals.clusters[0].points) == 2
+
+
+def test_no_stop_when_the_marker_free_look_does_not_see_the_goal():
+    """As above, but at 0.6 m the marker-free look answers "not really there": inside the
+    region by the map, yet no stop (the look is what confirms a stop with no floor in view),
+    and the target is not dropped by that look (what hides the floor may hide it)."""
+    def goal(req, k):
+        return {"action": 0, "reason": "no bed"} if not req.images[0].markers else central_marker(req, k)
+    vlm = ScriptedVLM(**goal_scripts(goal))
+    stack = FakeStack(walls=[None, 3.0, None, None, None, None])
+    agent = agent_for("f", vlm, stack)
+    gx, gy = agent.step().goal_point
+    stack.pose = Pose2D(gx, gy - 1.2, 0.0)
+    stack.views = FakeStack(walls=[None, 1.2, None, None, None, None]).views
+    agent.step()
+    stack.pose = Pose2D(gx, gy - 0.6, 0.0)
+    stack.views = FakeStack(walls=[None, 0.6, None, None, None, None]).views
+    rec = agent.step()
+    assert in_success_region(agent.goals, stack.pose, stack.occupancy)
+    assert not rec.stop and rec.goal_unconfirmed and len(agent.goals.clusters) == 1
 
 
 def test_a_wrong_far_sighting_is_not_stopped_at():
@@ -478,7 +503,8 @@ def test_a_goal_box_is_located_by_its_depth_not_by_the_marker_in_front_of_it():
         nav = compute_navigability(view)
         vlm = VLMClient(ScriptedVLM(goal_action=always({"action": 1, "reason": "at the TV", "box": box})))
         rec = StepRecord(0)
-        point, chosen, cands = vlm_locate(vlm, rec, ActionProposer(ProposerConfig()), view, nav, pose, "tv_monitor")
+        look = vlm_locate(vlm, rec, ActionProposer(ProposerConfig()), view, nav, pose, "tv_monitor")
+        point, chosen, cands = look.point, look.chosen, look.candidates
         assert chosen is not None and cands
         if expect is None:  # boxed far from the marker, the box beyond the depth: a bearing, no point
             assert point is None and rec.goal_located_by == "far" and rec.goal_far_point is not None

@@ -131,12 +131,12 @@ class _Base:
         of "not really there" drops the clusters in the view when `reject` (the view was
         looked at for a target) and the robot is not too close to see the floor before it."""
         nav = compute_navigability(view, self.navigability)
-        point, chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
-        if chosen is None and cands and reject and not self.goals.near_blind(pose):
+        look = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
+        if look.rejects and reject and not self.goals.near_blind(pose):
             self.goals.reject_in_view(pose, view.yaw_offset, 0.5 * math.radians(view.spec.hfov_deg),
                                       view.spec.max_depth + self.goal_config.merge_radius)
-        elif point is not None:
-            self.goals.add(point, self.k, seen_from=(pose.x, pose.y), blind_range=sighting_blind_range(rec, view))
+        elif look.point is not None:
+            self.goals.add(look.point, self.k, seen_from=(pose.x, pose.y), blind_range=sighting_blind_range(rec, view))
 
     def _vlm_detect(self, rec: StepRecord, pano, pose, facing: int | None) -> None:
         """PredictVLM on the mosaic; GoalVLM on the view facing a near target (`facing`), else

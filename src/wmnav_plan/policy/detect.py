@@ -143,40 +143,69 @@ def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], sc
     return BoxFix((float(p[0]), float(p[1])), float(np.percentile(xyz[:, 2], BOX_LOW_PERCENTILE)))
 
 
+@dataclass(frozen=True)
+class GoalLook:
+    """What one look of GoalVLM at a view found (`vlm_locate`)."""
+
+    point: tuple[float, float] | None
+    """The goal's world (x, y), metres; None when not located this time."""
+    chosen: Candidate | None
+    """The marker GoalVLM chose (None: "not really there", or no marker offered)."""
+    candidates: list[Candidate]
+    """The dense-ray markers offered (none when no floor in front of the robot is free)."""
+    present: bool
+    """GoalVLM says the goal is in the view: it chose a marker, or (no marker to offer) it
+    answered the marker-free look with 1."""
+
+    @property
+    def rejects(self) -> bool:
+        """GoalVLM says "not really there" to markers on free floor: the view's clusters may be
+        dropped. A "no" to the marker-free look drops nothing: with no floor in front of the
+        robot free, what blocks it may hide the object."""
+        return not self.present and bool(self.candidates)
+
+
 def vlm_locate(vlm, rec, proposer: ActionProposer, view: CameraView, nav, pose: Pose2D,
-               goal: str) -> tuple[tuple[float, float] | None, Candidate | None, list[Candidate]]:
+               goal: str) -> GoalLook:
     """GoalVLM on one view: dense-ray markers, the VLM picks the one at the goal and boxes the
-    goal. Returns (the goal's world point, the chosen candidate, all candidates); both are
-    None for "not really there" or no marker to offer. The point is the box's depth
-    (`box_point`) when the reply has a usable box, else the marker's end point (where its ray
-    meets the first obstacle: for a goal behind furniture, the furniture's front, short of the
-    goal by the furniture's depth) when that lies at the box (or there is no box); else None
-    with the candidate given (the goal is there, but not located this time)."""
+    goal. The point is the box's depth (`box_point`) when the reply has a usable box, else the
+    marker's end point (where its ray meets the first obstacle: for a goal behind furniture,
+    the furniture's front, short of the goal by the furniture's depth) when that lies at the
+    box (or there is no box); else None (the goal is there, but not located this time). With
+    no floor free in front of the robot there are no markers (WMNav then has nothing to ask):
+    GoalVLM is asked the marker-free look (template goal_look: 1 = there, with its box; 0 =
+    not really there; parsed as a goal_action of one marker), so that a goal standing behind
+    other furniture (a TV on a stand), approached to where the stand hides the floor, is still
+    confirmed and located, and a stop there is confirmed by a look (beyond WMNav)."""
     rec.goal_located_by, rec.goal_low, rec.goal_far_point = "", None, None
     cands = proposer.propose_goal(nav, view, pose)
-    if not cands:
-        return None, None, cands
-    rgb, markers = draw_markers(view.rgb, cands)
-    act = vlm.ask(rec, "goal_action", "goal_action",
-                  [VLMImage(rgb, view.semantic, view.labels, tuple(markers), "goal markers")],
-                  n_markers=len(cands), goal=goal)
+    if cands:
+        rgb, markers = draw_markers(view.rgb, cands)
+        act = vlm.ask(rec, "goal_action", "goal_action",
+                      [VLMImage(rgb, view.semantic, view.labels, tuple(markers), "goal markers")],
+                      n_markers=len(cands), goal=goal)
+        chosen = next((c for c in cands if c.number == act.action), None)
+        present = chosen is not None
+    else:
+        act = vlm.ask(rec, "goal_action", "goal_look",
+                      [VLMImage(view.rgb, view.semantic, view.labels, (), "goal look")], n_markers=1, goal=goal)
+        chosen, present = None, act.action == 1
     rec.choice = act.action
-    chosen = next((c for c in cands if c.number == act.action), None)
-    if chosen is None:
-        return None, None, cands
+    if not present:
+        return GoalLook(None, None, cands, False)
     fix = box_point(view, pose, act.box, BOX_SCALE) if act.box is not None else None
     rec.goal_box = list(act.box) if act.box is not None else None
     if fix is not None and fix.far:  # seen, but farther than depth reaches: a bearing, no point
         rec.goal_located_by, rec.goal_far_point = "far", fix.point
-        return None, chosen, cands
+        return GoalLook(None, chosen, cands, True)
     if fix is not None:
         rec.goal_located_by = "box"
         rec.goal_low = fix.low
-        return fix.point, chosen, cands
-    if act.box is not None and not _near_box(chosen, act.box, view):
-        return None, chosen, cands  # the goal is boxed away from every marker and out of depth range
+        return GoalLook(fix.point, chosen, cands, True)
+    if chosen is None or (act.box is not None and not _near_box(chosen, act.box, view)):
+        return GoalLook(None, chosen, cands, True)  # boxed away from every marker and out of depth range
     rec.goal_located_by = "marker"
-    return chosen.endpoint(pose), chosen, cands
+    return GoalLook(chosen.endpoint(pose), chosen, cands, True)
 
 
 BOX_MARGIN = 0.1

@@ -385,9 +385,10 @@ class WMNavAgent:
         reply of 0 with markers offered), or the camera detector seeing nothing there, from
         beyond blind_distance of the target, drops the clusters in that view and clears the
         flag (closer, the pitched camera may not show the object: a TV on a wall is above
-        its view); no markers to offer (no floor in view) decides nothing. Returns whether
-        the look confirms the goal is there: GoalVLM chose a marker (or had none to choose
-        from); the camera detector always confirms (it does not misread)."""
+        its view); with no markers to offer (no free floor in view) GoalVLM's marker-free look
+        confirms and locates, and its "no" drops nothing (policy.detect.GoalLook). Returns
+        whether the look confirms the goal is there; the camera detector always confirms (it
+        does not misread)."""
         pose, gcfg = self.stack.pose, self.config.goal
         half = 0.5 * math.radians(view.spec.hfov_deg)
         if self.config.detector == "semantic":
@@ -396,10 +397,10 @@ class WMNavAgent:
             if point is None and not self.goals.near_blind(pose):
                 self.goals.reject_in_view(pose, view.yaw_offset, half, self.config.semantic_detector.max_range)
         else:
-            point, chosen, cands = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
-            rec.candidates = [_cand(c) for c in cands]
-            confirmed = chosen is not None or not cands
-            if not confirmed and not self.goals.near_blind(pose):
+            look = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
+            rec.candidates = [_cand(c) for c in look.candidates]
+            point, confirmed = look.point, look.present
+            if look.rejects and not self.goals.near_blind(pose):
                 self.goals.reject_in_view(pose, view.yaw_offset, half, view.spec.max_depth + gcfg.merge_radius)
         if point is None:
             self.goal_flag = rec.goal_flag = False

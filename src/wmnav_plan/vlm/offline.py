@@ -9,7 +9,8 @@ Replies are text in each task's JSON shape (they go through the same parser as a
                  a trajectory map as a later image: vlm.offline_memory)
   plan           {"subtask", "goal_flag"}                                   (vlm.offline_world)
   explore_action {"action", "reason"}, 0 = turn around                      (vlm.offline_actions)
-  goal_action    {"action", "reason", "box"}, 0 = the goal is not really there (vlm.offline_actions)
+  goal_action    {"action", "reason", "box"}, 0 = the goal is not really there (vlm.offline_actions;
+                 an image without markers, the goal_look prompt: 1 = it is there, with its box)
   stop           {"stop", "reason"}                                         (vlm.offline_actions)
 
 Token counts are estimates: tokens_in = ceil(len(prompt) / 4) + 258 per image (Gemini's
@@ -177,6 +178,8 @@ class OfflineVLM:
     def _goal_action(self, request: VLMRequest, goal: str) -> dict:
         image = self._image(request, "goal_action")
         whole = self._read(image.semantic, image, goal)
+        if not _numbers(image):
+            return self._goal_look(image, whole, goal)
         action, reason = goal_choice(image.semantic, image.labels, image.markers, whole, self.config.actions)
         numbers = _numbers(image)
         if action == 0 and numbers and self._chance(self.config.false_detection_prob):
@@ -191,6 +194,24 @@ class OfflineVLM:
         if at is not None:
             box = goal_box(image.semantic, image.labels, goal, (at.u, at.v), BOX_SCALE)
         return {"action": int(action), "reason": reason, "box": list(box) if box else [0, 0, 0, 0]}
+
+    def _goal_look(self, image: VLMImage, whole: SceneReading, goal: str) -> dict:
+        """goal_action on an image without markers (the goal_look prompt): 1 with the box of
+        the goal instance nearest the bottom centre of the image (the one in front of the
+        robot) when the goal is visible, else 0; the detection noise flips the answer (a
+        false 1 comes without a box: nothing in the image to box)."""
+        name = object_name(goal)
+        seen = whole.goal_visible
+        if seen and self._chance(self.config.missed_detection_prob):
+            seen = False
+        elif not seen and self._chance(self.config.false_detection_prob):
+            return {"action": 1, "reason": f"A {name} is right in front of the robot.", "box": [0, 0, 0, 0]}
+        if not seen:
+            return {"action": 0, "reason": f"There is no {name} in this view after all.", "box": [0, 0, 0, 0]}
+        h, w = image.semantic.shape[:2]
+        box = goal_box(image.semantic, image.labels, goal, (0.5 * w, h - 1.0), BOX_SCALE)
+        return {"action": 1, "reason": f"A {name} is in view in front of the robot.",
+                "box": list(box) if box else [0, 0, 0, 0]}
 
     def _stop(self, request: VLMRequest, goal: str) -> dict:
         image = self._image(request, "stop")

@@ -26,6 +26,7 @@ TEMPLATE_TASK: dict[str, str] = {
     "plan": "plan",
     "explore_action": "explore_action",
     "goal_action": "goal_action",
+    "goal_look": "goal_action",
     "stop": "stop",
 }
 """Template name -> the reply task (key of REPLY_SCHEMAS, `VLMRequest.task`) it asks for."""
