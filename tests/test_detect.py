@@ -148,11 +148,13 @@ def test_a_far_box_keeps_the_bearing_of_its_centre_column():
 
 @pytest.mark.parametrize("pose", [Pose2D(-6.0, 4.0, 0.0), Pose2D(6.0, -4.0, math.pi / 2)])
 def test_a_box_over_an_object_before_a_wall_is_located_at_the_objects_near_side(pose):
-    """A sofa (0.8 m high) 1.0-1.8 m ahead and a wall at 2.5 m, one box over both: the
-    nearest quarter of its points is the sofa's front, wherever the robot is."""
+    """A sofa (0.8 m high) 1.0-1.8 m ahead and a wall at 2.5 m, the box drawn around the sofa
+    (its top at the sofa's top) holds wall beside and behind it: the nearest quarter of the
+    sofa's band is the sofa's front, wherever the robot is."""
     depth = cast(SPEC, 0.0, walls_x=2.5, boxes=((1.0, -0.8, 1.8, 0.8, 0.8),))
     v = view_with(depth)
-    fix = box_point(v, pose, to_box(50, 0, 110, 120), BOX_SCALE)
+    top = int(np.nonzero((depth[:, 50:110] < 2.0).any(axis=1))[0].min())
+    fix = box_point(v, pose, to_box(50, top, 110, 120), BOX_SCALE)
     ahead = (fix.point[0] - pose.x) * math.cos(pose.yaw) + (fix.point[1] - pose.y) * math.sin(pose.yaw)
     side = -(fix.point[0] - pose.x) * math.sin(pose.yaw) + (fix.point[1] - pose.y) * math.cos(pose.yaw)
     assert 0.95 <= ahead < 1.3 and abs(side) < 0.3
@@ -256,3 +258,24 @@ def test_the_blind_range_of_a_sighting_is_the_boxed_objects_only():
     assert sighting_blind_range(rec, view) == 0.0
     rec.goal_located_by, rec.goal_low = "box", None
     assert sighting_blind_range(rec, view) == 0.0
+
+
+@pytest.mark.parametrize("pose", [Pose2D(0.0, 0.0, 0.0), Pose2D(3.0, -2.0, 2.0)])
+def test_what_stands_in_front_of_the_boxed_goal_does_not_locate_it(pose):
+    """A bin (0.4 m high, 0.8-1.1 m ahead) before a chair (0.9 m high, 2.0-2.4 m ahead; ProcTHOR
+    h0013, where the bin's front was stopped at, 1.2 m short of the chair): the box drawn
+    around the chair also holds the bin, lower in the image. The bin's range band does not
+    reach the box's top, so the chair's band locates it, at its front; a bed seen along its
+    length (one band from its foot on) is located at its foot (goal_band)."""
+    depth = cast(SPEC, 0.0, walls_x=4.0, boxes=((0.8, -0.2, 1.1, 0.2, 0.4), (2.0, -0.3, 2.4, 0.3, 0.9)))
+    v = view_with(depth)
+    cols = slice(60, 100)
+    top = int(np.nonzero(((depth[:, cols] > 1.9) & (depth[:, cols] < 2.6)).any(axis=1))[0].min())
+    fix = box_point(v, pose, to_box(60, top, 100, 120), BOX_SCALE)
+    ahead = (fix.point[0] - pose.x) * math.cos(pose.yaw) + (fix.point[1] - pose.y) * math.sin(pose.yaw)
+    assert 1.95 <= ahead < 2.3
+    bed = cast(SPEC, 0.0, walls_x=4.0, boxes=((1.0, -0.5, 3.0, 0.5, 0.5),))
+    top = int(np.nonzero((bed[:, cols] < 3.0).any(axis=1))[0].min())
+    fix = box_point(view_with(bed), pose, to_box(60, top, 100, 120), BOX_SCALE)
+    ahead = (fix.point[0] - pose.x) * math.cos(pose.yaw) + (fix.point[1] - pose.y) * math.sin(pose.yaw)
+    assert 0.95 <= ahead < 1.4

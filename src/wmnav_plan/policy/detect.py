@@ -118,7 +118,8 @@ class BoxFix:
 def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], scale: int,
               min_points: int = 4) -> BoxFix | None:
     """Where the object in a VLM's box (left, top, right, bottom on a 0..scale grid of the
-    image) is: the median of the depth points of the box's pixels that lie within its
+    image) is: the median of the depth points of the box's pixels on the goal's range band
+    (`goal_band`: not what stands in front of it) that lie within the band's
     BOX_NEAR_PERCENTILE-th percentile of range from the robot, and the height of its lower
     edge. When the box holds fewer than `min_points` depth returns, or fewer returns than
     pixels outside the depth range (their true range is unknown: a TV beyond the 5 m limit
@@ -139,8 +140,51 @@ def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], sc
         return BoxFix((pose.x + r * math.cos(bearing), pose.y + r * math.sin(bearing)), math.nan, far=True)
     xyz = pts.world[inside]
     rng = np.hypot(xyz[:, 0] - pose.x, xyz[:, 1] - pose.y)
+    band = goal_band(rng, pts.v[inside], v0, v1)
+    xyz, rng = xyz[band], rng[band]
     p = np.median(xyz[rng <= np.percentile(rng, BOX_NEAR_PERCENTILE), :2], axis=0)
     return BoxFix((float(p[0]), float(p[1])), float(np.percentile(xyz[:, 2], BOX_LOW_PERCENTILE)))
+
+
+BAND_GAP = 0.2
+"""Box points split into range bands where no more than BAND_SPARSE of them lie within this
+many metres of range: something in front of the goal (a bin before a chair) is one band, the
+goal another, metres."""
+BAND_SPARSE = 0.005
+"""... a range bin (BAND_GAP / 2 wide) holding at most this share of the box's points counts
+as empty."""
+BAND_TOP = 0.25
+"""The goal's band reaches into this top share of the box's rows."""
+
+
+def goal_band(rng: np.ndarray, rows: np.ndarray, v0: int, v1: int) -> np.ndarray:
+    """bool mask of the box points (ranges `rng` from the robot, image rows `rows`, box rows
+    v0..v1) on the goal: the nearest range band (bands split at gaps of BAND_GAP, see there)
+    that reaches into the top BAND_TOP of the box. The box is drawn around the goal, so the
+    goal reaches its top; what stands in front of the goal and hides its lower part does not
+    (it shows below the goal's top). A continuous surface (a bed seen along its length, the
+    floor before a chair) is one band, so its near side is kept. All points when no band
+    qualifies."""
+    if len(rng) == 0:
+        return np.ones(0, bool)
+    width = 0.5 * BAND_GAP
+    edges = np.arange(float(rng.min()), float(rng.max()) + width + 1e-9, width)
+    counts, _ = np.histogram(rng, bins=edges)
+    empty = counts <= BAND_SPARSE * len(rng)
+    label = np.zeros(len(counts), np.int64)
+    band, run = 0, 0
+    for k in range(len(counts)):  # a run of >= 2 empty bins (BAND_GAP) ends a band
+        run = run + 1 if empty[k] else 0
+        if run == 2:
+            band += 1
+        label[k] = band
+    which = label[np.clip(np.searchsorted(edges, rng, side="right") - 1, 0, len(counts) - 1)]
+    top = v0 + BAND_TOP * (v1 - v0)
+    for b in range(band + 1):
+        mask = which == b
+        if mask.any() and rows[mask].min() <= top:
+            return mask
+    return np.ones(len(rng), bool)
 
 
 @dataclass(frozen=True)
