@@ -279,3 +279,22 @@ def test_what_stands_in_front_of_the_boxed_goal_does_not_locate_it(pose):
     fix = box_point(view_with(bed), pose, to_box(60, top, 100, 120), BOX_SCALE)
     ahead = (fix.point[0] - pose.x) * math.cos(pose.yaw) + (fix.point[1] - pose.y) * math.sin(pose.yaw)
     assert 0.95 <= ahead < 1.4
+
+
+def test_a_door_jamb_at_the_edge_of_the_box_does_not_locate_the_goal_behind_it():
+    """A plant (0.94 m high, 0.85-1.25 m ahead) seen past a door jamb (0.55 m ahead, full
+    height) at the box's left edge (generated house 3677149159, where the jamb was located and
+    stopped at, outside the success region): the jamb's band reaches the box's top but holds
+    few of its points, so the plant's band locates it."""
+    depth = cast(SPEC, 0.0, walls_x=3.6, boxes=((0.5, 0.12, 0.6, 1.0, 3.0), (0.85, -0.2, 1.25, 0.2, 0.94)))
+    v = view_with(depth)
+    plant = (depth > 0.8) & (depth < 1.3)
+    jamb = depth < 0.65
+    rows, cols = np.nonzero(plant)
+    u0 = int(np.nonzero(jamb[rows.min()])[0].max()) - 3  # a few jamb columns inside the box
+    box = to_box(u0, int(rows.min()), int(cols.max()) + 1, 120)
+    bu0, bv0, bu1, bv1 = _box_pixels(box, v, BOX_SCALE)
+    share = jamb[bv0:bv1, bu0:bu1].mean()
+    assert 0.02 < share < 0.2 and jamb[bv0, bu0:bu1].any()  # a sliver, up to the box's top
+    fix = box_point(v, Pose2D(0.0, 0.0, 0.0), box, BOX_SCALE)
+    assert 0.8 <= fix.point[0] < 1.05 and abs(fix.point[1]) < 0.25

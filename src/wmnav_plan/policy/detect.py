@@ -155,14 +155,20 @@ BAND_SPARSE = 0.005
 as empty."""
 BAND_TOP = 0.25
 """The goal's band reaches into this top share of the box's rows."""
+BAND_MIN_SHARE = 0.2
+"""... and holds at least this share of the box's points: a door jamb at the edge of a box
+drawn around a plant seen through the doorway (generated house 3677149159: the jamb 0.3 m
+nearer, 12 % of the points, full height) is in front of the goal, not the goal."""
 
 
 def goal_band(rng: np.ndarray, rows: np.ndarray, v0: int, v1: int) -> np.ndarray:
     """bool mask of the box points (ranges `rng` from the robot, image rows `rows`, box rows
     v0..v1) on the goal: the nearest range band (bands split at gaps of BAND_GAP, see there)
-    that reaches into the top BAND_TOP of the box. The box is drawn around the goal, so the
-    goal reaches its top; what stands in front of the goal and hides its lower part does not
-    (it shows below the goal's top). A continuous surface (a bed seen along its length, the
+    that reaches into the top BAND_TOP of the box and holds BAND_MIN_SHARE of its points. The
+    box is drawn around the goal, so the goal reaches its top and fills much of it; what
+    stands in front of the goal and hides its lower part does not reach the top (it shows
+    below the goal's top), and a thin thing before it (a door jamb at the box's edge) holds
+    few of its points. A continuous surface (a bed seen along its length, the
     floor before a chair) is one band, so its near side is kept. All points when no band
     qualifies."""
     if len(rng) == 0:
@@ -182,7 +188,7 @@ def goal_band(rng: np.ndarray, rows: np.ndarray, v0: int, v1: int) -> np.ndarray
     top = v0 + BAND_TOP * (v1 - v0)
     for b in range(band + 1):
         mask = which == b
-        if mask.any() and rows[mask].min() <= top:
+        if mask.sum() >= BAND_MIN_SHARE * len(rng) and rows[mask].min() <= top:
             return mask
     return np.ones(len(rng), bool)
 
