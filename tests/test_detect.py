@@ -274,6 +274,15 @@ def test_what_stands_in_front_of_the_boxed_goal_does_not_locate_it(pose):
     fix = box_point(v, pose, to_box(60, top, 100, 120), BOX_SCALE)
     ahead = (fix.point[0] - pose.x) * math.cos(pose.yaw) + (fix.point[1] - pose.y) * math.sin(pose.yaw)
     assert 1.95 <= ahead < 2.3
+    # a dresser (0.86 m) before a plant (1.06 m, generated house 1407914241): nearly as tall
+    # before the plant's right half, seen beside it (its left half) and above it
+    dresser = cast(SPEC, 0.0, walls_x=4.0, boxes=((0.9, -0.4, 1.4, 0.0, 0.86), (1.75, -0.2, 2.15, 0.2, 1.06)))
+    alone = cast(SPEC, 0.0, walls_x=4.0, boxes=((0.9, -0.4, 1.4, 0.0, 0.86),))
+    rows, cols_ = np.nonzero(np.abs(dresser - alone) > 1e-6)  # the plant's pixels
+    fix = box_point(view_with(dresser), pose, to_box(int(cols_.min()), int(rows.min()), int(cols_.max()) + 1,
+                                                     int(rows.max()) + 1), BOX_SCALE)
+    ahead = (fix.point[0] - pose.x) * math.cos(pose.yaw) + (fix.point[1] - pose.y) * math.sin(pose.yaw)
+    assert 1.7 <= ahead < 2.0
     bed = cast(SPEC, 0.0, walls_x=4.0, boxes=((1.0, -0.5, 3.0, 0.5, 0.5),))
     top = int(np.nonzero((bed[:, cols] < 3.0).any(axis=1))[0].min())
     fix = box_point(view_with(bed), pose, to_box(60, top, 100, 120), BOX_SCALE)

@@ -153,8 +153,10 @@ goal another, metres."""
 BAND_SPARSE = 0.005
 """... a range bin (BAND_GAP / 2 wide) holding at most this share of the box's points counts
 as empty."""
-BAND_TOP = 0.25
-"""The goal's band reaches into this top share of the box's rows."""
+BAND_TOP = 0.1
+"""The goal's band reaches into this top share of the box's rows (a box is drawn tight
+around the goal; 0.25 let a dresser 0.2 m lower than the plant behind it count as the goal:
+generated house 1407914241, stopped at the dresser, outside the plant's success region)."""
 BAND_MIN_SHARE = 0.2
 """... and holds at least this share of the box's points: a door jamb at the edge of a box
 drawn around a plant seen through the doorway (generated house 3677149159: the jamb 0.3 m
