@@ -111,15 +111,19 @@ def test_no_path_rotates_towards_the_goal_and_reports():
 def test_a_long_detour_for_a_short_move_is_not_driven():
     """A wall 5 m long between the robot and a goal 1.5 m ahead: the only way is around its
     end (about 6 m), more than max_detour x 1.5 m + detour_slack (4 m): not driven, reported as
-    no path (a "detour" fallback), the robot turned to the goal; with no limit it drives it."""
+    no path (a "detour" fallback), the robot turned to the goal; with no limit, or for a move
+    approaching a located goal (ProcTHOR h0005, ep 5: refused, the approaches to a TV 2.5 m
+    off failed twice and the TV was given up), it is
+    driven."""
     wall = [(0.7, -4.9, 0.8, 2.5)]
     robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
     rep = make(robot, open_map(wall)).execute(PolarAction(1.5, 0.0))
     assert rep.reason == "no_path" and rep.fallbacks == {"detour": 1} and not rep.planned_paths
     assert math.hypot(robot.pose.x, robot.pose.y) < 0.05 and "detour" in rep.detail
-    free = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
-    rep = make(free, open_map(wall), max_detour=None).execute(PolarAction(1.5, 0.0))
-    assert rep.reached and float(np.hypot(*np.diff(rep.planned_paths[0], axis=0).T).sum()) > 4.0
+    for action, cfg in ((PolarAction(1.5, 0.0), {"max_detour": None}), (PolarAction(1.5, 0.0, approach=True), {})):
+        free = KinematicRobot(Pose2D(0.0, 0.0, 0.0))  # no limit, or a move approaching a located goal
+        rep = make(free, open_map(wall), **cfg).execute(action)
+        assert rep.reached and float(np.hypot(*np.diff(rep.planned_paths[0], axis=0).T).sum()) > 4.0
 
 
 def test_collision_backs_off_and_replans():

@@ -244,7 +244,7 @@ def test_unparsable_explore_reply_is_the_fallback_forward_move():
     stack = FakeStack()
     agent_for("d", vlm, stack).step()
     a = stack.actions[-1]
-    assert a.r == pytest.approx(0.2) and a.theta == pytest.approx(math.radians(90))
+    assert a.r == pytest.approx(0.2) and a.theta == pytest.approx(math.radians(90)) and not a.approach
 
 
 # -- goal stage and stop ---------------------------------------------------------------------
@@ -265,6 +265,7 @@ def test_goal_stage_locates_a_cluster_and_approaches_it():
     assert 2.9 < gy < 3.1  # on the wall 3 m along +y (direction 90)
     a = stack.actions[-1]  # seen only from afar: approached to the standoff distance first
     assert a.r == pytest.approx(math.hypot(gx, gy) - agent.config.goal.standoff) and not rec.stop
+    assert a.approach  # the executor may drive a detour to a located goal, not for an exploration move
 
 
 def test_goal_reply_zero_clears_the_flag_and_drops_clusters_in_view():

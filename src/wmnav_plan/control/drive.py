@@ -58,6 +58,10 @@ class PolarAction:
     """Distance, metres."""
     theta: float
     """Bearing from the current heading, radians CCW."""
+    approach: bool = False
+    """The move approaches a located goal: the executor drives a detour to it if that is the
+    way (an exploration move, a local step, is not driven round a long detour:
+    ExecutorConfig.max_detour)."""
 
     def goal_from(self, pose: Pose2D) -> tuple[float, float]:
         """The action's goal point in the world frame from `pose` (metres)."""

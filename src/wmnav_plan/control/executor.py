@@ -25,8 +25,8 @@ planning). This was the cause of the contacts in ProcTHOR episodes: a start (or 
 facing a wall 0.2-0.3 m away, then a goal to the side; the arc hit the wall, and every replan
 repeated it.
 
-Recovery, never an exception: no path, or only a detour much longer than the move
-(`max_detour`, counted as a "detour" fallback) -> rotate in place towards the goal and report
+Recovery, never an exception: no path, or for an exploration move only a detour much longer
+than the move (`max_detour`, counted as a "detour" fallback) -> rotate in place towards the goal and report
 "no_path"; trajectory optimisation failed -> track the OMPL path with a plain time
 parametrisation (counted as a "trajopt" fallback); MPC solver failure -> its IPOPT fallback
 (counted by the MPC), then stop; contact -> mark it on the map (`contact_mark_deg`), stop,
@@ -90,9 +90,9 @@ class ExecutorConfig:
     max_replans: int = 3
     """Replans after a contact, a blocked path or being stuck."""
     max_detour: float | None = 2.0
-    """A plan longer than this times the straight distance to the goal plus detour_slack is
-    not driven (outcome "no_path", counted as fallback "detour"; None = no limit): a polar
-    move is one local step, and with unknown cells free the planner can find a way round
+    """An exploration move (not PolarAction.approach) whose plan is longer than this times the
+    straight distance to the goal plus detour_slack is not driven (outcome "no_path", counted
+    as fallback "detour"; None = no limit): an exploration move is one local step, and with unknown cells free the planner can find a way round
     through rooms never seen (generated house 2884920346: a 1.7 m move north into a dining
     room planned as a 20.9 m path, driven until blocked 3.6 m south of where it started,
     after which the robot never went back to the TV it had seen)."""
@@ -272,7 +272,7 @@ class OptimisingExecutor:
             rep.detail += f" plan: {plan.status} {plan.detail};"
             return "start_blocked" if plan.status == "start_invalid" else "no_path"
         rep.goal_used = plan.goal_used
-        if cfg.max_detour is not None and len(plan.path) > 1:
+        if cfg.max_detour is not None and not rep.action.approach and len(plan.path) > 1:
             length = float(np.hypot(*np.diff(plan.path, axis=0).T).sum())
             straight = math.hypot(plan.goal_used[0] - p.x, plan.goal_used[1] - p.y)
             if length > cfg.max_detour * straight + cfg.detour_slack:

@@ -124,7 +124,7 @@ class _Base:
             return None
         r, theta, d = approach_move(self.goals, pose, self.stack.occupancy)
         self.approaching = (target.id, d)
-        return PolarAction(r, theta)
+        return PolarAction(r, theta, approach=True)
 
     def _locate_in(self, rec: StepRecord, view, pose, reject: bool) -> None:
         """GoalVLM on one view (`vlm_locate`): a located point joins the goal clusters; a reply

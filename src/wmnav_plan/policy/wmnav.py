@@ -438,7 +438,7 @@ class WMNavAgent:
         r, theta, d = move
         rec.stage, rec.goal_point = "goal", self.goals.target.point
         self.approaching = (self.goals.target.id, d)
-        return PolarAction(r, theta)
+        return PolarAction(r, theta, approach=True)
 
     def _explore(self, rec: StepRecord, pano: Panorama, navs, best: int) -> PolarAction:
         """ReasonVLM's move on the chosen view; on a turn-around (reply 0, or no move to
