@@ -5,7 +5,10 @@ Two settings (DETECTORS), one for all agents of a comparison:
   PredictVLM scores it 10, and located by GoalVLM choosing the dense-ray marker at the goal;
   a reply of 0 means "not really there". Beyond WMNav (which takes the marker's end point,
   where the ray meets the first obstacle), GoalVLM also boxes the goal and the box's depth
-  locates it: a TV on the wall behind a sofa is at the wall, not at the sofa's front.
+  locates it: a TV on the wall behind a sofa is at the wall, not at the sofa's front; of the
+  depth in the box, the goal's own range band (`goal_band`), not what stands before it. With
+  no floor free in front of the robot (no marker to offer), a marker-free look (prompt
+  goal_look) confirms and boxes it.
 - "semantic": the simulator's perfect camera detector: goal-category pixels of the semantic
   image (>= min_pixels at 320 x 240, scaled by image area), located with depth and the pose
   estimate (median of their points, within max_range). Only a simulator provides it.
