@@ -244,6 +244,7 @@ def test_frontier_goes_towards_the_nearest_frontier_at_most_max_step(length, yaw
     assert a.theta == pytest.approx(-yaw, abs=0.1)  # along the corridor (+x), from the heading
     assert a.r == pytest.approx(min(length, FrontierConfig.max_step), abs=0.1)
     assert rec.goal_point is None and rec.action == (a.r, a.theta)
+    assert a.approach  # a target chosen on the map: the executor may drive a detour to it
 
 
 def test_frontier_max_step_is_its_config():

@@ -59,9 +59,10 @@ class PolarAction:
     theta: float
     """Bearing from the current heading, radians CCW."""
     approach: bool = False
-    """The move approaches a located goal: the executor drives a detour to it if that is the
-    way (an exploration move, a local step, is not driven round a long detour:
-    ExecutorConfig.max_detour)."""
+    """The move heads for a target: a located goal, or a frontier the agent chose on its map
+    (the frontier baseline). The executor drives a detour to it if that is the way; a move to
+    a marker on the floor in view (a local step) is not driven round a long detour
+    (ExecutorConfig.max_detour)."""
 
     def goal_from(self, pose: Pose2D) -> tuple[float, float]:
         """The action's goal point in the world frame from `pose` (metres)."""

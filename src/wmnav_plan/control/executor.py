@@ -90,8 +90,8 @@ class ExecutorConfig:
     max_replans: int = 3
     """Replans after a contact, a blocked path or being stuck."""
     max_detour: float | None = 2.0
-    """An exploration move (not PolarAction.approach) whose plan is longer than this times the
-    straight distance to the goal plus detour_slack is not driven (outcome "no_path", counted
+    """A move to a marker in view (not PolarAction.approach) whose plan is longer than this
+    times the straight distance to the goal plus detour_slack is not driven (outcome "no_path", counted
     as fallback "detour"; None = no limit): an exploration move is one local step, and with unknown cells free the planner can find a way round
     through rooms never seen (generated house 2884920346: a 1.7 m move north into a dining
     room planned as a 20.9 m path, driven until blocked 3.6 m south of where it started,

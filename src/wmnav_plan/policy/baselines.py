@@ -239,8 +239,8 @@ class FrontierAgent(_Base):
             else:
                 d = math.hypot(f[0] - pose.x, f[1] - pose.y)
                 rec.goal_point = None
-                action = PolarAction(min(d, self.config.max_step),
-                                     wrap_angle(math.atan2(f[1] - pose.y, f[0] - pose.x) - pose.yaw))
+                action = PolarAction(min(d, self.config.max_step),  # a map target: detours allowed
+                                     wrap_angle(math.atan2(f[1] - pose.y, f[0] - pose.x) - pose.yaw), approach=True)
         return self._execute(rec, action)
 
 
