@@ -25,9 +25,9 @@ planning). This was the cause of the contacts in ProcTHOR episodes: a start (or 
 facing a wall 0.2-0.3 m away, then a goal to the side; the arc hit the wall, and every replan
 repeated it.
 
-Recovery, never an exception: no path, or for an exploration move only a detour much longer
-than the move (`max_detour`, counted as a "detour" fallback) -> rotate in place towards the goal and report
-"no_path"; trajectory optimisation failed -> track the OMPL path with a plain time
+Recovery, never an exception: no path, or for a move to a marker in view only a detour much
+longer than the move (`max_detour`, counted as a "detour" fallback) -> rotate in place towards
+the goal and report "no_path"; trajectory optimisation failed -> track the OMPL path with a plain time
 parametrisation (counted as a "trajopt" fallback); MPC solver failure -> its IPOPT fallback
 (counted by the MPC), then stop; contact -> mark it on the map (`contact_mark_deg`), stop,
 back off, integrate a view, replan (at most `max_replans`); stuck (no progress) -> back off,
@@ -91,11 +91,12 @@ class ExecutorConfig:
     """Replans after a contact, a blocked path or being stuck."""
     max_detour: float | None = 2.0
     """A move to a marker in view (not PolarAction.approach) whose plan is longer than this
-    times the straight distance to the goal plus detour_slack is not driven (outcome "no_path", counted
-    as fallback "detour"; None = no limit): an exploration move is one local step, and with unknown cells free the planner can find a way round
-    through rooms never seen (generated house 2884920346: a 1.7 m move north into a dining
-    room planned as a 20.9 m path, driven until blocked 3.6 m south of where it started,
-    after which the robot never went back to the TV it had seen)."""
+    times the straight distance to the goal plus detour_slack is not driven (outcome
+    "no_path", counted as fallback "detour"; None = no limit): such a move is one local step,
+    and with unknown cells free the planner can find a way round through rooms never seen
+    (generated house 2884920346: a 1.7 m move north into a dining room planned as a 20.9 m
+    path, driven until blocked 3.6 m south of where it started, after which the robot never
+    went back to the TV it had seen)."""
     detour_slack: float = 1.0
     """See max_detour, metres."""
     stuck_window_s: float = 3.0

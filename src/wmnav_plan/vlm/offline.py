@@ -178,10 +178,10 @@ class OfflineVLM:
     def _goal_action(self, request: VLMRequest, goal: str) -> dict:
         image = self._image(request, "goal_action")
         whole = self._read(image.semantic, image, goal)
-        if not _numbers(image):
+        numbers = _numbers(image)
+        if not numbers:
             return self._goal_look(image, whole, goal)
         action, reason = goal_choice(image.semantic, image.labels, image.markers, whole, self.config.actions)
-        numbers = _numbers(image)
         if action == 0 and numbers and self._chance(self.config.false_detection_prob):
             action = numbers[int(self._rng.integers(len(numbers)))]
             reason = f"Marker {action} ends at the {object_name(goal)}."
