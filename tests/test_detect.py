@@ -146,6 +146,11 @@ def test_a_far_box_keeps_the_bearing_of_its_centre_column():
     assert bearing < pose.yaw - 0.1
 
 
+def _ahead(point: tuple[float, float], pose: Pose2D) -> float:
+    """How far ahead of the robot at `pose` a world point lies, metres."""
+    return (point[0] - pose.x) * math.cos(pose.yaw) + (point[1] - pose.y) * math.sin(pose.yaw)
+
+
 @pytest.mark.parametrize("pose", [Pose2D(-6.0, 4.0, 0.0), Pose2D(6.0, -4.0, math.pi / 2)])
 def test_a_box_over_an_object_before_a_wall_is_located_at_the_objects_near_side(pose):
     """A sofa (0.8 m high) 1.0-1.8 m ahead and a wall at 2.5 m, the box drawn around the sofa
@@ -155,7 +160,7 @@ def test_a_box_over_an_object_before_a_wall_is_located_at_the_objects_near_side(
     v = view_with(depth)
     top = int(np.nonzero((depth[:, 50:110] < 2.0).any(axis=1))[0].min())
     fix = box_point(v, pose, to_box(50, top, 110, 120), BOX_SCALE)
-    ahead = (fix.point[0] - pose.x) * math.cos(pose.yaw) + (fix.point[1] - pose.y) * math.sin(pose.yaw)
+    ahead = _ahead(fix.point, pose)
     side = -(fix.point[0] - pose.x) * math.sin(pose.yaw) + (fix.point[1] - pose.y) * math.cos(pose.yaw)
     assert 0.95 <= ahead < 1.3 and abs(side) < 0.3
 
@@ -272,7 +277,7 @@ def test_what_stands_in_front_of_the_boxed_goal_does_not_locate_it(pose):
     cols = slice(60, 100)
     top = int(np.nonzero(((depth[:, cols] > 1.9) & (depth[:, cols] < 2.6)).any(axis=1))[0].min())
     fix = box_point(v, pose, to_box(60, top, 100, 120), BOX_SCALE)
-    ahead = (fix.point[0] - pose.x) * math.cos(pose.yaw) + (fix.point[1] - pose.y) * math.sin(pose.yaw)
+    ahead = _ahead(fix.point, pose)
     assert 1.95 <= ahead < 2.3
     # a dresser (0.86 m) before a plant (1.06 m, generated house 1407914241): nearly as tall
     # before the plant's right half, seen beside it (its left half) and above it
@@ -281,12 +286,12 @@ def test_what_stands_in_front_of_the_boxed_goal_does_not_locate_it(pose):
     rows, cols_ = np.nonzero(np.abs(dresser - alone) > 1e-6)  # the plant's pixels
     fix = box_point(view_with(dresser), pose, to_box(int(cols_.min()), int(rows.min()), int(cols_.max()) + 1,
                                                      int(rows.max()) + 1), BOX_SCALE)
-    ahead = (fix.point[0] - pose.x) * math.cos(pose.yaw) + (fix.point[1] - pose.y) * math.sin(pose.yaw)
+    ahead = _ahead(fix.point, pose)
     assert 1.7 <= ahead < 2.0
     bed = cast(SPEC, 0.0, walls_x=4.0, boxes=((1.0, -0.5, 3.0, 0.5, 0.5),))
     top = int(np.nonzero((bed[:, cols] < 3.0).any(axis=1))[0].min())
     fix = box_point(view_with(bed), pose, to_box(60, top, 100, 120), BOX_SCALE)
-    ahead = (fix.point[0] - pose.x) * math.cos(pose.yaw) + (fix.point[1] - pose.y) * math.sin(pose.yaw)
+    ahead = _ahead(fix.point, pose)
     assert 0.95 <= ahead < 1.4
 
 

@@ -13,6 +13,7 @@ from wmnav_plan.control.drive import Driver, PolarAction
 from wmnav_plan.control.executor import ExecutorConfig, OptimisingExecutor
 from wmnav_plan.control.naive import NaiveExecutor
 from wmnav_plan.estimation.ekf import PoseEKF
+from wmnav_plan.grid import polyline_length
 from wmnav_plan.interfaces import (
     CameraSpec, Odometry, Pose2D, PoseFix, RobotSpec, StepResult, VelocityCommand, wrap_angle,
 )
@@ -123,7 +124,7 @@ def test_a_long_detour_for_a_short_move_is_not_driven():
     for action, cfg in ((PolarAction(1.5, 0.0), {"max_detour": None}), (PolarAction(1.5, 0.0, approach=True), {})):
         free = KinematicRobot(Pose2D(0.0, 0.0, 0.0))  # no limit, or a move approaching a located goal
         rep = make(free, open_map(wall), **cfg).execute(action)
-        assert rep.reached and float(np.hypot(*np.diff(rep.planned_paths[0], axis=0).T).sum()) > 4.0
+        assert rep.reached and polyline_length(rep.planned_paths[0]) > 4.0
 
 
 def test_collision_backs_off_and_replans():

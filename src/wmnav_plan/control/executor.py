@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wmnav_plan.grid import polyline_length
 from wmnav_plan.perception.occupancy import OccupancyMap
 from wmnav_plan.planning.gridmap import GridMap
 from wmnav_plan.planning.ompl_planner import OMPLPlanner, PlannerConfig
@@ -273,8 +274,8 @@ class OptimisingExecutor:
             rep.detail += f" plan: {plan.status} {plan.detail};"
             return "start_blocked" if plan.status == "start_invalid" else "no_path"
         rep.goal_used = plan.goal_used
-        if cfg.max_detour is not None and not rep.action.approach and len(plan.path) > 1:
-            length = float(np.hypot(*np.diff(plan.path, axis=0).T).sum())
+        if cfg.max_detour is not None and not rep.action.approach:
+            length = polyline_length(plan.path)
             straight = math.hypot(plan.goal_used[0] - p.x, plan.goal_used[1] - p.y)
             if length > cfg.max_detour * straight + cfg.detour_slack:
                 rep.count_fallback("detour")
