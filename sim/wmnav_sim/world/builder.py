@@ -130,6 +130,15 @@ def write_floor_obj(path: Path, polygon: Polygon, z: float) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+def _static_body(client: int, col: int, vis: int, pos, orn=(0.0, 0.0, 0.0, 1.0)) -> int:
+    """A fixed body of the house (mass 0) as a plain rigid body, not a multibody.
+
+    Bullet updates every multibody's bounds at every physics step, fixed or not; a static
+    rigid body costs far less. Measured in generated house 0 (105 static bodies + the robot):
+    a physics step took 131 us with multibodies, 33 us with the robot alone."""
+    return p.createMultiBody(0.0, col, vis, list(pos), list(orn), useMaximalCoordinates=True, physicsClientId=client)
+
+
 def _compound_body(client: int, parts: list[Part], pos, orn, collide: bool = True) -> int:
     """One static multibody from primitive parts (object frame at `pos`, `orn`)."""
     types = {"box": p.GEOM_BOX, "cylinder": p.GEOM_CYLINDER, "sphere": p.GEOM_SPHERE}
@@ -147,7 +156,7 @@ def _compound_body(client: int, parts: list[Part], pos, orn, collide: bool = Tru
         col = p.createCollisionShapeArray(**kw, collisionFramePositions=positions, physicsClientId=client)
     if vis < 0 or (collide and col < 0):
         raise RuntimeError("pybullet could not create a compound shape")
-    return p.createMultiBody(0.0, col, vis, list(pos), list(orn), physicsClientId=client)
+    return _static_body(client, col, vis, pos, orn)
 
 
 def _build_wall(client: int, house: House, wall: Wall, rgba) -> tuple[int, list[Part]] | None:
@@ -178,7 +187,7 @@ def build_house(house: House, client: int, mesh_dir: Path, seed: int = 0) -> Bui
     # pixel of depth or label changed in 72 views of 4 houses), and drawing it under them cost
     # ~10 ms of a 320x240 view's ~55 ms (TinyRenderer), with EGL z-fighting to guard against.
     ground_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[hx, hy, 0.05], physicsClientId=client)
-    world.ground = p.createMultiBody(0.0, ground_col, -1, [cx, cy, -0.05], physicsClientId=client)
+    world.ground = _static_body(client, ground_col, -1, (cx, cy, -0.05))
     p.changeDynamics(world.ground, -1, lateralFriction=1.0, physicsClientId=client)
 
     for k, room in enumerate(house.rooms):
@@ -189,7 +198,7 @@ def build_house(house: House, client: int, mesh_dir: Path, seed: int = 0) -> Bui
         vis = p.createVisualShape(p.GEOM_MESH, fileName=str(path), rgbaColor=list(rgba), physicsClientId=client)
         if vis < 0:
             raise HouseError(f"house {house.id}: floor mesh of room {room.id} failed to load")
-        body = p.createMultiBody(0.0, -1, vis, [0, 0, 0], physicsClientId=client)
+        body = _static_body(client, -1, vis, (0.0, 0.0, 0.0))
         world.floors[room.id] = body
         world.labels[body] = SemanticLabel("floor", room_type=room.type)
         world.colors[body] = (rgba,)
@@ -210,7 +219,7 @@ def build_house(house: House, client: int, mesh_dir: Path, seed: int = 0) -> Bui
 
     ceil_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[hx - 4.5, hy - 4.5, 0.025], rgbaColor=[0.95, 0.95, 0.93, 1],
                                    physicsClientId=client)
-    world.ceiling = p.createMultiBody(0.0, -1, ceil_vis, [cx, cy, house.wall_height + 0.025], physicsClientId=client)
+    world.ceiling = _static_body(client, -1, ceil_vis, (cx, cy, house.wall_height + 0.025))
     world.labels[world.ceiling] = SemanticLabel("ceiling")
 
     room_types = {r.id: r.type for r in house.rooms}

@@ -344,7 +344,7 @@ class OptimisingExecutor:
             rep.mpc_ms.append(mpc.last_solve_ms)
             if mpc.last_status == "failed" and not mpc.done and cmd.v == 0.0 and cmd.omega == 0.0:
                 return "solver_failure"
-            r = ref.sample(np.array([min(d.time - t_start, ref.duration)]))[0]
+            r = mpc.reference_at(d.time - t_start)
             rep.tracking_errors.append(math.hypot(r[0] - p.x, r[1] - p.y))
             res = d.tick(cmd, rep)
             if res.contacts:

@@ -444,17 +444,30 @@ class MPCController:
         return self._last_cmd
 
     # ---------------------------------------------------------------- internal
+    def reference_at(self, tau: float) -> np.ndarray:
+        """The reference's state (5,) at its time tau (s, clipped to its duration) as this
+        controller reads it (from its table, see `MPCConfig.reference_step`): far cheaper
+        than `Reference.sample` for one point per tick."""
+        if self._ref is None:
+            raise RuntimeError("no reference: call set_reference first")
+        return self._lookup(np.array([min(max(tau, 0.0), self._ref.duration)]))[0]
+
     def _sample_reference(self, tau: float) -> np.ndarray:
         """Reference states (N + 1, 5) at tau, tau + dt, ... (from the table, see
         `MPCConfig.reference_step`)."""
+        ref = self._lookup(tau + self._arange)
+        if self.config.reference_step <= 0.0 and not np.all(np.isfinite(ref)):
+            raise ValueError(f"the reference has non-finite states at t = {tau:.2f} s")
+        return ref
+
+    def _lookup(self, times: np.ndarray) -> np.ndarray:
+        """Reference states (M, 5) at reference times (M,): linear interpolation in the
+        table, or the reference itself with reference_step <= 0."""
         h = self.config.reference_step
         if h <= 0.0:
-            ref = self._ref.sample(tau + self._arange)
-            if not np.all(np.isfinite(ref)):
-                raise ValueError(f"the reference has non-finite states at t = {tau:.2f} s")
-            return ref
+            return self._ref.sample(times)
         tab = self._table
-        s = np.clip((tau + self._arange) / h, 0.0, len(tab) - 1.0)
+        s = np.clip(times / h, 0.0, len(tab) - 1.0)
         i = np.minimum(s.astype(np.int64), len(tab) - 2)
         frac = (s - i)[:, None]
         return tab[i] * (1.0 - frac) + tab[i + 1] * frac
