@@ -52,7 +52,7 @@ from wmnav_plan.grid import polyline_length
 from wmnav_plan.perception.occupancy import OccupancyMap
 from wmnav_plan.planning.gridmap import GridMap
 from wmnav_plan.planning.ompl_planner import OMPLPlanner, PlannerConfig
-from wmnav_plan.planning.trajopt import TrajectoryOptimizer, TrajOptConfig, time_parametrize
+from wmnav_plan.planning.trajopt import TrajectoryOptimizer, TrajOptConfig, path_from, time_parametrize
 from wmnav_plan.control.mpc import MPCConfig, MPCController, TimedReference
 
 from .drive import Driver, ExecutionOutcome, ExecutionReport, PolarAction, Stopwatch
@@ -405,7 +405,7 @@ class OptimisingExecutor:
 
 def _plain_reference(path: np.ndarray, x0: np.ndarray, tcfg: TrajOptConfig) -> TimedReference:
     """A time-parametrised OMPL path (turn in place, then drive) when optimisation failed."""
-    pts = path if np.hypot(*(path[0] - x0[:2])) < 1e-6 else np.vstack([x0[:2], path])
+    pts = path_from(x0[:2], path, tcfg.start_join_radius)
     ts, xy, yaw = time_parametrize(pts, float(x0[2]), float(x0[3]), tcfg.v_max, tcfg.omega_max, tcfg.accel_max)
     v = np.concatenate([np.hypot(*np.diff(xy, axis=0).T) / np.maximum(np.diff(ts), 1e-6), [0.0]])
     w = np.concatenate([np.diff(yaw) / np.maximum(np.diff(ts), 1e-6), [0.0]])

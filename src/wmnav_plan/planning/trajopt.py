@@ -78,6 +78,25 @@ def rk4_numpy(x: np.ndarray, u: np.ndarray, h: np.ndarray, substeps: int) -> np.
     return x
 
 
+def path_from(start_xy, path: np.ndarray, join_radius: float) -> np.ndarray:
+    """`path` ((M, 2), world metres) as driven from `start_xy`: its leading points within
+    `join_radius` of the start are dropped (the last point is always kept) and the start is
+    put first. A plan starts where the robot was when it was planned, or at the centre of
+    its cell; by the time the robot drives it, after turning towards it, the pose estimate
+    has moved a few centimetres. Prepended to the path as it is, the start makes a
+    first piece that points backwards: the reference then turns round in place, creeps
+    there and turns back (measured in generated house 0: 5-6 s of a 9.6 s reference for a
+    1.65 m move)."""
+    start = np.asarray(start_xy, dtype=float).reshape(2)
+    path = np.asarray(path, dtype=float).reshape(-1, 2)
+    near = np.hypot(path[:, 0] - start[0], path[:, 1] - start[1]) < join_radius
+    k = int(np.argmin(near)) if not near.all() else len(path) - 1  # first point beyond the radius
+    rest = path[k:]
+    if np.hypot(*(rest[0] - start)) <= 1e-6:
+        return rest
+    return np.vstack([start, rest])
+
+
 def time_parametrize(path: np.ndarray, yaw0: float, v0: float, v_max: float, omega_max: float,
                      accel_max: float, spacing: float = 0.05, turn_fraction: float = 0.6):
     """A reference timing of a polyline for a unicycle starting at heading `yaw0` (rad) and
@@ -142,6 +161,9 @@ class TrajOptConfig:
     """|a| limit, m/s^2."""
     alpha_max: float = 3.0
     """|alpha| limit, rad/s^2."""
+    start_join_radius: float = 0.15
+    """The path's leading points within this distance of the start state are dropped and the
+    start joins the first point beyond it (`path_from`), metres; 0 keeps every point."""
     trust_radius_min: float = 0.02
     """Smallest trust-disc radius, metres (where the reference grazes an obstacle)."""
     trust_radius_max: float = 0.3
@@ -294,8 +316,7 @@ class TrajectoryOptimizer:
         path = np.asarray(path, dtype=float).reshape(-1, 2)
         if len(path) < 1:
             raise ValueError("path must contain at least one point")
-        if np.hypot(*(path[0] - x0[:2])) > 1e-6:
-            path = np.vstack([x0[:2], path])
+        path = path_from(x0[:2], path, cfg.start_join_radius)
         ts, xy, yaw = time_parametrize(path, x0[2], x0[3], cfg.v_max, cfg.omega_max, cfg.accel_max)
         t_ref = max(float(ts[-1]), 0.5)
         n = self.intervals_for(t_ref)
