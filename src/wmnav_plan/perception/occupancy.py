@@ -501,8 +501,11 @@ class OccupancyMap(Gridded):
         """bool (H, W) cells with obstacle evidence in this view; updates the lowest and highest
         points."""
         flat, inb = self._flat(pts_world[:, 0], pts_world[:, 1], with_mask=True)
-        np.minimum.at(self._zmin.reshape(-1), flat, pts_world[inb, 2])
-        np.maximum.at(self._ztop.reshape(-1), flat, pts_world[inb, 2])
+        # in the layers' own dtype: ufunc.at casting float64 into float32 took ~50x as long
+        # (1.2 ms a call); rounding first gives the same result (rounding is monotonic)
+        z = pts_world[inb, 2].astype(self._zmin.dtype)
+        np.minimum.at(self._zmin.reshape(-1), flat, z)
+        np.maximum.at(self._ztop.reshape(-1), flat, z)
         counts = np.bincount(flat, minlength=self._state.size)
         return (counts >= self.config.min_obstacle_points).reshape(self.shape)
 
