@@ -322,6 +322,15 @@ def test_nearest_free_cell_matches_brute_force() -> None:
     got = g.nearest_free_cell(-0.95, 2.05, mask=mask)
     assert got[1] >= 20 and not blocked[got]
     assert GridMap(np.ones((3, 3), dtype=bool), 0.1).nearest_free_cell(0.1, 0.1) is None
+    # free cells far from the point (the search window grows until nothing outside can be nearer)
+    sparse = np.ones((120, 90), dtype=bool)
+    sparse[[3, 117, 60], [4, 80, 89]] = False
+    g = GridMap(sparse, 0.05)
+    fi, fj = np.nonzero(~sparse)
+    for x, y in rng.uniform((-0.5, -0.5), (5.0, 6.5), size=(100, 2)):
+        got = g.nearest_free_cell(float(x), float(y))
+        d = np.hypot((fj + 0.5) * 0.05 - x, (fi + 0.5) * 0.05 - y)
+        assert got == (int(fi[np.argmin(d)]), int(fj[np.argmin(d)])), (x, y)
 
 
 # ------------------------------------------------------------------- OMPL

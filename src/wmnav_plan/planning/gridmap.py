@@ -127,25 +127,38 @@ class GridMap:
 
     def nearest_free_cell(self, x: float, y: float, mask: np.ndarray | None = None) -> tuple[int, int] | None:
         """The free cell (restricted to ``mask`` if given) whose centre is nearest to (x, y);
-        None when there is none."""
-        allowed = ~self.blocked if mask is None else (mask & ~self.blocked)
-        if not allowed.any():
-            return None
+        None when there is none. Ties go to the first cell in row-major order.
+
+        Searched in square windows around the point's (clamped) cell, doubling in size until
+        the nearest centre found is nearer than anything outside the window can be: a few
+        hundred cells near the point, not a distance transform of the whole grid (which took
+        5-15 ms on a house-sized grid, several times per plan)."""
         h, w = self.shape
         i, j = self.to_cell(x, y)
         i, j = min(max(i, 0), h - 1), min(max(j, 0), w - 1)
-        if allowed[i, j]:
+        free = ~self.blocked
+        if free[i, j] and (mask is None or mask[i, j]):
             return (i, j)
-        # Nearest allowed cell to the (clamped) cell, then refine among ties by the true point.
-        _, (ii, jj) = ndimage.distance_transform_edt(~allowed, return_indices=True)
-        bi, bj = int(ii[i, j]), int(jj[i, j])
-        r = int(math.ceil(math.hypot(bi - i, bj - j))) + 2
-        i0, i1, j0, j1 = max(i - r, 0), min(i + r + 1, h), max(j - r, 0), min(j + r + 1, w)
-        sub_i, sub_j = np.nonzero(allowed[i0:i1, j0:j1])
-        cx = self.origin[0] + (sub_j + j0 + 0.5) * self.resolution
-        cy = self.origin[1] + (sub_i + i0 + 0.5) * self.resolution
-        k = int(np.argmin((cx - x) ** 2 + (cy - y) ** 2))
-        return (int(sub_i[k] + i0), int(sub_j[k] + j0))
+        res, (ox, oy) = self.resolution, self.origin
+        r = 4
+        while True:
+            i0, i1, j0, j1 = max(i - r, 0), min(i + r + 1, h), max(j - r, 0), min(j + r + 1, w)
+            allowed = free[i0:i1, j0:j1] if mask is None else free[i0:i1, j0:j1] & mask[i0:i1, j0:j1]
+            whole = i0 == 0 and j0 == 0 and i1 == h and j1 == w
+            sub_i, sub_j = np.nonzero(allowed)
+            if len(sub_i):
+                cx = ox + (sub_j + j0 + 0.5) * res
+                cy = oy + (sub_i + i0 + 0.5) * res
+                d2 = (cx - x) ** 2 + (cy - y) ** 2
+                k = int(np.argmin(d2))
+                # distance from the point to the nearest window side with cells beyond it
+                sides = [x - (ox + j0 * res) if j0 > 0 else math.inf, (ox + j1 * res) - x if j1 < w else math.inf,
+                         y - (oy + i0 * res) if i0 > 0 else math.inf, (oy + i1 * res) - y if i1 < h else math.inf]
+                if whole or d2[k] < min(sides) ** 2:
+                    return (int(sub_i[k] + i0), int(sub_j[k] + j0))
+            elif whole:
+                return None
+            r *= 2
 
     # -------------------------------------------------- conservative checking
     def safe_fine(self) -> np.ndarray:
