@@ -139,22 +139,20 @@ def join_neighbours(points: np.ndarray, u: np.ndarray, v: np.ndarray, stride: in
     if len(points) == 0:
         return np.zeros((0, 3))
     row, col = v // stride, u // stride
-    grid = np.full((int(row.max()) + 2, int(col.max()) + 2), -1, dtype=np.int64)  # point index per pixel
-    grid[row, col] = np.arange(len(points))
+    grid = np.full((int(row.max()) + 1, int(col.max()) + 1, 3), np.nan)  # the point per pixel, NaN = none
+    grid[row, col] = points
     out = []
-    for a, b in ((grid[:-1, :], grid[1:, :]), (grid[:, :-1], grid[:, 1:])):
-        both = (a >= 0) & (b >= 0)
-        pa, pb = points[a[both]], points[b[both]]
+    for pa, pb in ((grid[:-1], grid[1:]), (grid[:, :-1], grid[:, 1:])):  # neighbours in v, then in u
         d = pb - pa
-        near = np.sqrt((d * d).sum(axis=-1)) <= max_gap
-        pa, pb = pa[near], pb[near]
-        n = np.ceil(np.hypot(*(pb[:, :2] - pa[:, :2]).T) / step).astype(np.int64)  # n - 1 inner points
-        m = n > 1
-        pa, pb, n = pa[m], pb[m], n[m]
-        if len(n) == 0:
+        with np.errstate(invalid="ignore"):
+            near = np.sqrt((d * d).sum(axis=-1)) <= max_gap  # False where a pixel has no point (NaN)
+            n = np.ceil(np.hypot(d[..., 0], d[..., 1]) / step)  # n - 1 inner points
+            m = near & (n > 1)
+        if not m.any():
             continue
+        a, d, n = pa[m], d[m], n[m].astype(np.int64)
         idx = np.repeat(np.arange(len(n)), n - 1)
         k = np.arange(len(idx)) - np.repeat(np.cumsum(n - 1) - (n - 1), n - 1) + 1
         f = (k / n[idx])[:, None]
-        out.append(pa[idx] + f * (pb[idx] - pa[idx]))
+        out.append(a[idx] + f * d[idx])
     return np.concatenate(out) if out else np.zeros((0, 3))
