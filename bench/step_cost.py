@@ -38,6 +38,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -87,8 +88,22 @@ class StageTimer:
     """Inclusive time and call count per stage, and exclusive time per call path."""
 
     def __init__(self) -> None:
-        self.frames: list[list] = []  # [stage, t0, child_s]
+        self._local = threading.local()
         self.reset()
+
+    @property
+    def frames(self) -> list[list]:
+        """This thread's stack of open stages, [stage, t0, child_s] each. Per thread: the
+        recorder draws its pictures in a background thread while the robot goes on, and one
+        shared stack nested the main thread's renders inside the recorder's mosaics. A
+        background thread's call paths start with "[thread]/"; its stages still count in
+        the step's inclusive times (they overlap the main thread's)."""
+        frames = getattr(self._local, "frames", None)
+        if frames is None:
+            frames = self._local.frames = []
+            if threading.current_thread() is not threading.main_thread():
+                frames.append(["[thread]", time.perf_counter(), 0.0])
+        return frames
 
     def reset(self) -> None:
         self.incl: dict[str, float] = defaultdict(float)

@@ -182,6 +182,11 @@ class TrajOptConfig:
     """IPOPT iteration limit."""
     tol: float = 1e-6
     """IPOPT convergence tolerance."""
+    mu_strategy: str = "adaptive"
+    """IPOPT's barrier parameter update, "adaptive" or "monotone" (IPOPT's default).
+    Measured on 33 problems recorded from the stack (4 houses): adaptive converged to the
+    same trajectories (durations equal to 1 ms) in 12 iterations instead of 18, 24 ms
+    median instead of 30."""
     check_tol: float = 1e-4
     """Largest accepted violation of any constraint in the post-solve check (SI units)."""
     check_dt: float = 0.05
@@ -245,6 +250,8 @@ class TrajectoryOptimizer:
         self.config = cfg = config or TrajOptConfig()
         if cfg.n_intervals < 2 or cfg.max_intervals < cfg.n_intervals:
             raise ValueError(f"need 2 <= n_intervals <= max_intervals, got {cfg.n_intervals}, {cfg.max_intervals}")
+        if cfg.mu_strategy not in ("adaptive", "monotone"):
+            raise ValueError(f"mu_strategy must be 'adaptive' or 'monotone', got {cfg.mu_strategy!r}")
         self._nlps: dict[int, tuple[ca.Function, np.ndarray, np.ndarray]] = {}
         self._nlp(cfg.n_intervals)  # the common size is built up front
         self.last_nlp_ms = 0.0
@@ -301,7 +308,8 @@ class TrajectoryOptimizer:
             solver = ca.nlpsol(
                 f"trajopt{n}", "ipopt", {"x": ca.vertcat(*w), "p": p, "f": f, "g": ca.vertcat(*g)},
                 {"print_time": False,
-                 "ipopt": {"print_level": 0, "sb": "yes", "max_iter": cfg.max_iter, "tol": cfg.tol}},
+                 "ipopt": {"print_level": 0, "sb": "yes", "max_iter": cfg.max_iter, "tol": cfg.tol,
+                           "mu_strategy": cfg.mu_strategy}},
             )
         self._nlps[n] = (solver, np.array(lbg), np.array(ubg))
         return self._nlps[n]
