@@ -253,6 +253,14 @@ def test_a_plan_starting_just_behind_the_robot_is_not_driven_backwards(rooms, op
     assert old.duration > traj.duration + 2.0
     # every point of a path inside the radius: the last one is kept (a short move still ends there)
     assert np.allclose(path_from(x0[:2], path[:2], 0.15), [x0[:2], path[1]])
+    # a start inside the inflation (the plan begins with the planner's escape): nothing dropped
+    blocked = np.zeros((40, 40), dtype=bool)
+    blocked[:, :10] = True                                    # x < 0.5 m blocked
+    g = GridMap(blocked, 0.05)
+    escape = densify(np.array([[0.52, 1.0], [0.6, 1.1], [1.5, 1.1]]), 0.05)
+    inside = np.array([0.45, 1.02])
+    assert np.allclose(path_from(inside, escape, 0.15, g)[:2], [inside, escape[0]])
+    assert not np.allclose(path_from(inside, escape, 0.15)[1], escape[0])  # without the grid it would drop it
 
 
 @pytest.mark.parametrize("yaw0", [math.pi / 2, -math.pi / 2])

@@ -299,7 +299,7 @@ class OptimisingExecutor:
         else:
             rep.count_fallback("trajopt")
             rep.detail += f" trajopt: {traj.status};"
-            ref = _plain_reference(plan.path, x0, self.trajopt.config)
+            ref = _plain_reference(plan.path, x0, self.trajopt.config, grid)
         return self._track(ref, plan.goal_used, grid, rep)
 
     def _turn_first(self, path: np.ndarray, rep: ExecutionReport) -> bool:
@@ -403,9 +403,9 @@ class OptimisingExecutor:
         return bool(len(pts)) and not bool(np.all(self.grid().points_valid(pts)))
 
 
-def _plain_reference(path: np.ndarray, x0: np.ndarray, tcfg: TrajOptConfig) -> TimedReference:
+def _plain_reference(path: np.ndarray, x0: np.ndarray, tcfg: TrajOptConfig, grid: GridMap) -> TimedReference:
     """A time-parametrised OMPL path (turn in place, then drive) when optimisation failed."""
-    pts = path_from(x0[:2], path, tcfg.start_join_radius)
+    pts = path_from(x0[:2], path, tcfg.start_join_radius, grid)
     ts, xy, yaw = time_parametrize(pts, float(x0[2]), float(x0[3]), tcfg.v_max, tcfg.omega_max, tcfg.accel_max)
     v = np.concatenate([np.hypot(*np.diff(xy, axis=0).T) / np.maximum(np.diff(ts), 1e-6), [0.0]])
     w = np.concatenate([np.diff(yaw) / np.maximum(np.diff(ts), 1e-6), [0.0]])

@@ -78,7 +78,7 @@ def rk4_numpy(x: np.ndarray, u: np.ndarray, h: np.ndarray, substeps: int) -> np.
     return x
 
 
-def path_from(start_xy, path: np.ndarray, join_radius: float) -> np.ndarray:
+def path_from(start_xy, path: np.ndarray, join_radius: float, grid: GridMap | None = None) -> np.ndarray:
     """`path` ((M, 2), world metres) as driven from `start_xy`: its leading points within
     `join_radius` of the start are dropped (the last point is always kept) and the start is
     put first. A plan starts where the robot was when it was planned, or at the centre of
@@ -86,11 +86,15 @@ def path_from(start_xy, path: np.ndarray, join_radius: float) -> np.ndarray:
     has moved a few centimetres. Prepended to the path as it is, the start makes a
     first piece that points backwards: the reference then turns round in place, creeps
     there and turns back (measured in generated house 0: 5-6 s of a 9.6 s reference for a
-    1.65 m move)."""
+    1.65 m move). With `grid`, points are dropped only when the straight join from the
+    start is free on it: a start inside the inflation (a plan that begins with an escape
+    to free space) keeps the way out the planner gave it."""
     start = np.asarray(start_xy, dtype=float).reshape(2)
     path = np.asarray(path, dtype=float).reshape(-1, 2)
     near = np.hypot(path[:, 0] - start[0], path[:, 1] - start[1]) < join_radius
     k = int(np.argmin(near)) if not near.all() else len(path) - 1  # first point beyond the radius
+    if k and grid is not None and not grid.segment_free(start, path[k]):
+        k = 0
     rest = path[k:]
     if np.hypot(*(rest[0] - start)) <= 1e-6:
         return rest
@@ -324,7 +328,7 @@ class TrajectoryOptimizer:
         path = np.asarray(path, dtype=float).reshape(-1, 2)
         if len(path) < 1:
             raise ValueError("path must contain at least one point")
-        path = path_from(x0[:2], path, cfg.start_join_radius)
+        path = path_from(x0[:2], path, cfg.start_join_radius, grid)
         ts, xy, yaw = time_parametrize(path, x0[2], x0[3], cfg.v_max, cfg.omega_max, cfg.accel_max)
         t_ref = max(float(ts[-1]), 0.5)
         n = self.intervals_for(t_ref)
