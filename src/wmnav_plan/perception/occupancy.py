@@ -189,10 +189,11 @@ class OccupancyMap(Gridded):
         if cfg.resolution <= 0 or cfg.stride < 0 or cfg.ray_spacing <= 0 or cfg.max_range <= 0 or cfg.explored_rays < 1:
             raise ValueError(f"invalid OccupancyConfig: {cfg}")
         self._frame: GridFrame | None = None
-        self._logodds, self._state = np.zeros((0, 0), np.float32), np.zeros((0, 0), np.int8)
+        self._logodds, self._state_arr = np.zeros((0, 0), np.float32), np.zeros((0, 0), np.int8)
         self._zmin = np.zeros((0, 0), np.float32)  # lowest obstacle point per cell, inf = none
         self._ztop = np.zeros((0, 0), np.float32)  # highest obstacle point per cell, -inf = none
-        self._observed, self._explored, self._inflated = (np.zeros((0, 0), bool) for _ in range(3))
+        self._observed, self._explored, self._inflated_arr = (np.zeros((0, 0), bool) for _ in range(3))
+        self._stale = False  # the state and inflated layers lag the log-odds (see _state)
         # Inflated iff a cell centre is within radius + half a cell of an occupied centre,
         # i.e. the same test as NavGrid's "navigable" (distance to the cell edge > radius).
         self._kernel = _disc_kernel(cfg.inflation_radius / cfg.resolution + 0.5)
@@ -207,7 +208,21 @@ class OccupancyMap(Gridded):
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self._state.shape  # type: ignore[return-value]
+        return self._logodds.shape  # type: ignore[return-value]
+
+    @property
+    def _state(self) -> np.ndarray:
+        """The state layer, derived from the log-odds when first read after a change: a
+        panorama's six views are integrated with one derivation instead of six."""
+        if self._stale:
+            self._refresh()
+        return self._state_arr
+
+    @property
+    def _inflated(self) -> np.ndarray:
+        if self._stale:
+            self._refresh()
+        return self._inflated_arr
 
     @property
     def state(self) -> np.ndarray:
@@ -349,7 +364,7 @@ class OccupancyMap(Gridded):
         self._zmin[ii, jj] = 0.0
         self._ztop[ii, jj] = np.inf
         self._observed[ii, jj] = True
-        self._refresh()
+        self._stale = True
         return len(cells)
 
     def inflated_unknown_edge(self, edge: float) -> np.ndarray:
@@ -406,9 +421,9 @@ class OccupancyMap(Gridded):
             new[oi:oi + h, oj:oj + w] = old
             return new
 
-        self._logodds, self._state = grown(self._logodds, 0.0), grown(self._state, UNKNOWN)
+        self._logodds, self._state_arr = grown(self._logodds, 0.0), grown(self._state_arr, UNKNOWN)
         self._observed, self._explored = grown(self._observed, False), grown(self._explored, False)
-        self._inflated, self._zmin = grown(self._inflated, False), grown(self._zmin, np.inf)
+        self._inflated_arr, self._zmin = grown(self._inflated_arr, False), grown(self._zmin, np.inf)
         self._ztop = grown(self._ztop, -np.inf)
 
     # -- integration ----------------------------------------------------------------------
@@ -455,15 +470,16 @@ class OccupancyMap(Gridded):
             self._observed[fi, fj] = True
         self._update_explored(dx, dy, r, obstacle, floor | ~hit, float(cam[0]), float(cam[1]),
                               pose.yaw + view.yaw_offset, view.spec.hfov_deg)
-        self._refresh()
+        self._stale = True
         self.n_views += 1
 
     def _refresh(self) -> None:
         """Derive the state and inflated layers from the log-odds and the observed mask."""
         lo = self._logodds
-        self._state = np.where(self._observed, (lo > 0).astype(np.int8), np.int8(UNKNOWN)).astype(np.int8)
-        occ_u8 = (self._state == OCCUPIED).astype(np.uint8)
-        self._inflated = cv2.dilate(occ_u8, self._kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
+        self._state_arr = np.where(self._observed, (lo > 0).astype(np.int8), np.int8(UNKNOWN)).astype(np.int8)
+        occ_u8 = (self._state_arr == OCCUPIED).astype(np.uint8)
+        self._inflated_arr = cv2.dilate(occ_u8, self._kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
+        self._stale = False
 
     @classmethod
     def from_layout(cls, state: np.ndarray, origin: tuple[float, float],
@@ -506,7 +522,7 @@ class OccupancyMap(Gridded):
         z = pts_world[inb, 2].astype(self._zmin.dtype)
         np.minimum.at(self._zmin.reshape(-1), flat, z)
         np.maximum.at(self._ztop.reshape(-1), flat, z)
-        counts = np.bincount(flat, minlength=self._state.size)
+        counts = np.bincount(flat, minlength=self._logodds.size)
         return (counts >= self.config.min_obstacle_points).reshape(self.shape)
 
     def _carve(self, dx: np.ndarray, dy: np.ndarray, z: np.ndarray, r: np.ndarray, obstacle: np.ndarray,
@@ -549,7 +565,7 @@ class OccupancyMap(Gridded):
         s = lo[idx] + span[idx] * (k / (n[idx] - 1))
         flat, inb = self._flat(x0 + ux[idx] * s, y0 + uy[idx] * s, with_mask=True)
         height = (h0 + t[idx] * s)[inb]
-        out = np.zeros(self._state.size, bool)
+        out = np.zeros(self._logodds.size, bool)
         out[flat[zmin_eff.reshape(-1)[flat] <= height + cfg.clear_tolerance]] = True
         return out.reshape(self.shape)
 
