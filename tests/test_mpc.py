@@ -365,6 +365,21 @@ def test_reference_table_matches_sampling_the_reference(trajectory) -> None:
     assert np.abs(runs[0][0] - runs[1][0]).max() < 1e-4
 
 
+def test_reference_at_reads_the_table_and_clips_to_the_reference(trajectory) -> None:
+    """reference_at (the executor's tracking error, every tick) agrees with sampling the
+    reference to well under a millimetre, clips outside [0, duration], and needs a reference."""
+    with pytest.raises(RuntimeError):
+        MPCController().reference_at(0.0)
+    mpc = MPCController(MPCConfig(reference_step=0.01))
+    mpc.set_reference(trajectory)
+    ts = np.linspace(0.0, trajectory.duration, 37)
+    got = np.array([mpc.reference_at(t) for t in ts])
+    assert np.abs(got[:, :2] - trajectory.sample(ts)[:, :2]).max() < 1e-3
+    np.testing.assert_allclose(mpc.reference_at(-1.0), mpc.reference_at(0.0))
+    np.testing.assert_allclose(mpc.reference_at(trajectory.duration + 5.0)[:3],
+                               trajectory.sample(trajectory.duration)[0][:3], atol=1e-4)
+
+
 @pytest.mark.parametrize("solver", ["sqp", "fatrop", "ipopt"])
 def test_solving_prints_nothing(solver, capfd) -> None:
     """A control loop's solver writes nothing to stdout/stderr: not the primary, not the IPOPT

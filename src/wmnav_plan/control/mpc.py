@@ -443,7 +443,6 @@ class MPCController:
         self._last_cmd = VelocityCommand(float(sol[NZ + 3]), float(sol[NZ + 4]))
         return self._last_cmd
 
-    # ---------------------------------------------------------------- internal
     def reference_at(self, tau: float) -> np.ndarray:
         """The reference's state (5,) at its time tau (s, clipped to its duration) as this
         controller reads it (from its table, see `MPCConfig.reference_step`): far cheaper
@@ -452,6 +451,7 @@ class MPCController:
             raise RuntimeError("no reference: call set_reference first")
         return self._lookup(np.array([min(max(tau, 0.0), self._ref.duration)]))[0]
 
+    # ---------------------------------------------------------------- internal
     def _sample_reference(self, tau: float) -> np.ndarray:
         """Reference states (N + 1, 5) at tau, tau + dt, ... (from the table, see
         `MPCConfig.reference_step`)."""
