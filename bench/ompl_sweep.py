@@ -1,6 +1,6 @@
 """OMPL planning time against path quality, per planner setting, on ground-truth grids.
 
-    python bench/ompl_sweep.py [--houses 6] [--per-house 10] [--attempts 1,2,4] [--out FILE]
+    python bench/ompl_sweep.py [--houses 6] [--per-house 10] [--settings 4:1.0,2:0.3,1:0.3] [--out FILE]
 
 Problems: generated houses (seeds 0..houses-1), the ground-truth navigable cells at 5 cm as
 the planning grid (`wmnav_sim.house.navgrid`, the benchmark's only use of ground truth),
@@ -8,7 +8,9 @@ start and goal drawn among navigable cells of one component 1-5 m apart (the exe
 range). Per setting: median and p90 of `PlanResult.solve_ms` (the whole `plan` call) and of
 the path length over the grid optimum (`planning.grid_search.shortest_path_length`, a
 16-neighbour Dijkstra refined by string pulling, independent of OMPL). The same problems and
-seed for every setting; medians of one run (the machine's load moves the times).
+seed for every setting; medians of one run (the machine's load moves the times). A setting is
+ATTEMPTS:RANGE (PlannerConfig.attempts and .range, metres); --attempts A,B (the old form)
+means A:1.0,B:1.0.
 """
 
 from __future__ import annotations
@@ -57,15 +59,18 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--houses", type=int, default=6)
     ap.add_argument("--per-house", type=int, default=10)
-    ap.add_argument("--attempts", default="1,2,4", help="comma list of PlannerConfig.attempts")
+    ap.add_argument("--settings", default="4:1.0,2:0.3,1:0.3",
+                    help="comma list of ATTEMPTS:RANGE (PlannerConfig.attempts and .range)")
+    ap.add_argument("--attempts", help="comma list of attempts at range 1.0 (instead of --settings)")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args(argv)
     probs = problems(args.houses, args.per_house)
     res: dict = {"problems": len(probs), "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                  "settings": {}}
     print(f"{len(probs)} problems")
-    for att in (int(a) for a in args.attempts.split(",")):
-        planner = OMPLPlanner(PlannerConfig(attempts=att))
+    spec = ",".join(f"{a}:1.0" for a in args.attempts.split(",")) if args.attempts else args.settings
+    for att, rng in ((int(a), float(r)) for a, r in (item.split(":") for item in spec.split(","))):
+        planner = OMPLPlanner(PlannerConfig(attempts=att, range=rng))
         ms, ratio, failed = [], [], 0
         for grid, pa, pb, opt in probs:
             r = planner.plan(grid, pa, pb)
@@ -77,8 +82,8 @@ def main(argv: list[str] | None = None) -> int:
         row = {"ms_median": statistics.median(ms), "ms_p90": float(np.percentile(ms, 90)),
                "ratio_median": statistics.median(ratio), "ratio_p90": float(np.percentile(ratio, 90)),
                "ratio_max": max(ratio), "failed": failed}
-        res["settings"][f"attempts={att}"] = row
-        print(f"attempts {att}: {row['ms_median']:6.2f} ms median ({row['ms_p90']:.1f} p90), "
+        res["settings"][f"attempts={att},range={rng:g}"] = row
+        print(f"attempts {att}, range {rng:g} m: {row['ms_median']:6.2f} ms median ({row['ms_p90']:.1f} p90), "
               f"length / optimum {row['ratio_median']:.4f} median, {row['ratio_p90']:.4f} p90, "
               f"{row['ratio_max']:.3f} max, {failed} failed")
     if args.out:
