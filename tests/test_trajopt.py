@@ -235,21 +235,21 @@ def test_the_reference_starts_at_the_robot_with_its_heading_and_speed(rooms, opt
 
 def test_a_plan_starting_just_behind_the_robot_is_not_driven_backwards(rooms, optimizer) -> None:
     """The plan starts where the robot stood when it was planned; after its turn towards
-    the path the robot is a few centimetres ahead of that point. The reference joins the
-    path beyond that gap: no turn round to reach the point behind and back (seen in the
-    stack: 5-6 s of a 9.6 s reference for a 1.65 m move)."""
+    the path the robot is a few centimetres ahead of that point. With start_join_radius the
+    reference joins the path beyond that gap: no turn round to reach the point behind and
+    back (seen in the stack: 5-6 s of a 9.6 s reference for a 1.65 m move). Off by default
+    (see TrajOptConfig.start_join_radius)."""
     path = densify(np.array([[1.96, 4.0], [3.6, 4.0]]), 0.05)  # starts 4 cm behind the robot
     x0 = np.array([2.0, 4.0, 0.0, 0.0, 0.0])                  # facing along the path
-    joined = path_from(x0[:2], path, optimizer.config.start_join_radius)
+    joined = path_from(x0[:2], path, 0.15)
     assert np.allclose(joined[0], x0[:2]) and np.all(joined[1:, 0] >= 2.0 + 0.15 - 1e-9)
-    traj = optimizer.solve(rooms, path, x0)
+    traj = TrajectoryOptimizer(TrajOptConfig(start_join_radius=0.15)).solve(rooms, path, x0)
     assert traj.usable
     dense = traj.sample(np.linspace(0.0, traj.duration, 400))
     assert np.all(np.abs(dense[:, 2]) < math.radians(10))     # never turns away from the path
     assert traj.duration < 1.5 * (1.6 / optimizer.config.v_max)
-    # with the join switched off the old reference turns round twice: a much longer move
-    cfg = TrajOptConfig(start_join_radius=0.0)
-    old = TrajectoryOptimizer(cfg).solve(rooms, path, x0)
+    # with the join switched off (the default) the reference turns round twice: a longer move
+    old = optimizer.solve(rooms, path, x0)
     assert old.duration > traj.duration + 2.0
     # every point of a path inside the radius: the last one is kept (a short move still ends there)
     assert np.allclose(path_from(x0[:2], path[:2], 0.15), [x0[:2], path[1]])
