@@ -76,10 +76,9 @@ class PlannerConfig:
     0 = by time_budget alone."""
     grid_fallback: bool = True
     """When OMPL finds no path, plan the grid's shortest path instead (module doc)."""
-    attempts: int = 2
+    attempts: int = 4
     """Independent solve + simplify rounds per `plan`; the shortest result is kept. Guards
-    "rrtconnect" against a poor first homotopy class (with range 0.3 m, two rounds were
-    shorter than four at 1 m: see `range`). For "rrtconnect" each attempt runs
+    "rrtconnect" against a poor first homotopy class (see `range` for 2 at 0.3 m). For "rrtconnect" each attempt runs
     to max_iterations (the whole time budget as its guard), and the first one that finds
     nothing ends the rounds; the anytime planners share one budget."""
     simplify: bool = True
@@ -99,13 +98,15 @@ class PlannerConfig:
     > 0, OMPL ignores 0)."""
     interpolation_spacing: float = 0.05
     """Largest spacing of the returned path's points, metres (vertices are kept)."""
-    range: float = 0.3
+    range: float = 1.0
     """Planner step length ("range"), metres; 0 = OMPL's default (0.2 of the extent).
-    Measured (bench/ompl_sweep.py, 40 problems on ground-truth grids; and 20 problems
-    recorded from the stack's own maps, unknown cells free): 2 attempts at 0.3 m planned in
-    5.3 / 3.8 ms median at 1.009 / 1.014 x the grid optimum, where 4 attempts at 1 m took
-    8.4-13 / 12.6 ms at 1.012 / 1.019 x and missed 2 of the stack's 20 (grid fallback): long
-    steps through the open unknown space keep hitting walls at the doorways."""
+    1 m was faster and shorter than the default in a 20 x 20 m house of 16 rooms. 2 attempts
+    at 0.3 m plan faster and shorter (bench/ompl_sweep.py: 5.3 against 8.4-13 ms median, at
+    1.009 against 1.012 x the grid optimum; on 20 problems recorded from the stack's maps
+    3.8 against 12.6 ms, none missed against 2), but in the benchmark (preset f, 30 + 30
+    episodes, otherwise the same code) they navigated worse: SR 0.90 / 0.87 against 0.93 /
+    0.93, 2 contacts and 2 false-positive stops against 0 and 1. Not traced; one guess is
+    short steps finding the narrow gaps of the inflated map, next to furniture not yet seen."""
     ompl_log_level: str = "warn"
     """OMPL's console log level, set when a planner is created (process-global): "debug",
     "info", "warn", "error" or "none"."""
