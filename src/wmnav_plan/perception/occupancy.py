@@ -421,10 +421,10 @@ class OccupancyMap(Gridded):
             new[oi:oi + h, oj:oj + w] = old
             return new
 
-        self._logodds, self._state_arr = grown(self._logodds, 0.0), grown(self._state_arr, UNKNOWN)
-        self._observed, self._explored = grown(self._observed, False), grown(self._explored, False)
-        self._inflated_arr, self._zmin = grown(self._inflated_arr, False), grown(self._zmin, np.inf)
+        self._logodds, self._zmin = grown(self._logodds, 0.0), grown(self._zmin, np.inf)
         self._ztop = grown(self._ztop, -np.inf)
+        self._observed, self._explored = grown(self._observed, False), grown(self._explored, False)
+        self._stale = True  # the state and inflated layers are derived again at the next read
 
     # -- integration ----------------------------------------------------------------------
     def integrate(self, view: CameraView, pose: Pose2D) -> None:

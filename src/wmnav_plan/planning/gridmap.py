@@ -136,14 +136,15 @@ class GridMap:
         h, w = self.shape
         i, j = self.to_cell(x, y)
         i, j = min(max(i, 0), h - 1), min(max(j, 0), w - 1)
-        free = ~self.blocked
-        if free[i, j] and (mask is None or mask[i, j]):
+        if not self.blocked[i, j] and (mask is None or mask[i, j]):
             return (i, j)
         res, (ox, oy) = self.resolution, self.origin
         r = 4
         while True:
             i0, i1, j0, j1 = max(i - r, 0), min(i + r + 1, h), max(j - r, 0), min(j + r + 1, w)
-            allowed = free[i0:i1, j0:j1] if mask is None else free[i0:i1, j0:j1] & mask[i0:i1, j0:j1]
+            allowed = ~self.blocked[i0:i1, j0:j1]
+            if mask is not None:
+                allowed &= mask[i0:i1, j0:j1]
             whole = i0 == 0 and j0 == 0 and i1 == h and j1 == w
             sub_i, sub_j = np.nonzero(allowed)
             if len(sub_i):

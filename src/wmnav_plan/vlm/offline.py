@@ -182,7 +182,7 @@ class OfflineVLM:
         if not numbers:
             return self._goal_look(image, whole, goal)
         action, reason = goal_choice(image.semantic, image.labels, image.markers, whole, self.config.actions)
-        if action == 0 and numbers and self._chance(self.config.false_detection_prob):
+        if action == 0 and self._chance(self.config.false_detection_prob):
             action = numbers[int(self._rng.integers(len(numbers)))]
             reason = f"Marker {action} ends at the {object_name(goal)}."
         elif action > 0 and self._chance(self.config.missed_detection_prob):
