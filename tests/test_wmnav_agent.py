@@ -685,6 +685,38 @@ def test_a_move_that_gets_nowhere_marks_a_dead_end():
     assert second.cvm_values[first.direction] < first.cvm_values[first.direction]
 
 
+@pytest.mark.parametrize("preset", ["a", "f"])
+def test_a_move_that_got_nowhere_is_not_offered_again_from_there(preset):
+    vlm = ScriptedVLM(predict=predict([[5, 9, 5, 5, 5, 5]]), explore_action=explore_first,
+                      stop=always({"stop": False}), plan=always({"subtask": "explore", "goal_flag": False}))
+    stack = FakeStack(stuck=True)  # nothing is driven, the pose stays
+    agent = agent_for(preset, vlm, stack)
+    agent.step()
+    agent.step()
+    first, second = stack.actions[-2:]
+    assert len(agent.failed_moves) == 2
+    ends = [(a.r * math.cos(a.theta), a.r * math.sin(a.theta)) for a in (first, second)]
+    assert math.dist(*ends) > agent.config.revisit_radius  # not the same marker again
+
+
+
+def test_failed_moves_are_judged_from_where_they_started():
+    from wmnav_plan.policy.proposer import Candidate
+
+    vlm = ScriptedVLM(predict=predict([[5, 5, 5, 5, 5, 5]]), explore_action=explore_first)
+    agent = agent_for("f", vlm, FakeStack())
+    pose = Pose2D(1.0, 0.0, 0.0)
+    turn = Candidate(0, 0.0, math.pi, 0.0, 0.0, False, 0.0)
+    ahead = Candidate(1, 1.5, 0.0, 10.0, 50.0, True, 1.5)            # ends at (2.5, 0)
+    side = Candidate(2, 1.5, math.pi / 2, 60.0, 50.0, False, 2.0)    # ends at (1, 1.5)
+    agent.failed_moves = [((1.2, 0.1), (2.6, 0.2))]  # tried from about here, to about there
+    out = agent._not_failed([turn, ahead, side], pose)
+    assert [c.number for c in out] == [0, 1] and out[1].theta == side.theta
+    assert agent._not_failed([turn, ahead], pose) == [turn]  # none left: only the turn-around
+    agent.failed_moves = [((5.0, 5.0), (2.6, 0.2))]  # tried from elsewhere: may be tried from here
+    assert agent._not_failed([turn, ahead, side], pose) == [turn, ahead, side]
+
+
 # -- no way back to where the robot just stood -----------------------------------------------
 def test_exploration_moves_back_to_where_the_robot_just_stood_are_not_offered():
     from wmnav_plan.policy.proposer import Candidate

@@ -28,7 +28,9 @@ along its bearing in the CVM (`far_goal_span`); visited paths and dead ends read
 the robot stood at the start of one of the last `revisit_steps` steps are not offered, nor
 are moves the executor cannot plan to from where the robot stands (NavStack.reachable: the
 planner's start and goal checks on the occupancy map; without them a robot whose map walls
-it into a pocket picks the same unplannable moves step after step, never moving).
+it into a pocket picks the same unplannable moves step after step, never moving), nor moves
+to where a move from here already got nowhere (the executor's plan failed there, or it would
+not drive the long detour it found).
 """
 
 from __future__ import annotations
@@ -179,7 +181,10 @@ class WMNavAgent:
         self.stood: list[tuple[float, float]] = []
         """The pose estimate's (x, y) at the start of each decision step so far."""
         self.dead_ends: list[tuple[float, float]] = []
-        """Goal points of moves that got nowhere (marked visited; frontiers there ignored)."""
+        """Goal points of moves that got nowhere (CVM presets: marked visited, frontiers there
+        ignored)."""
+        self.failed_moves: list[tuple[tuple[float, float], tuple[float, float]]] = []
+        """(start, goal point) of each move that got nowhere: not offered again from there."""
         self.history: list[str] = []
         self.trail: list[tuple[int, float, float]] = []
         """(step number, x, y) of the pose estimate at each text-image memory step."""
@@ -262,11 +267,14 @@ class WMNavAgent:
         rec.action = (action.r, action.theta)
         rep = stack.execute(action)
         rec.execution = summarise_execution(rep)
+        nowhere = action.r >= 0.5 and rep.path_length < 0.2  # a move that got nowhere: not that way again
+        if nowhere:
+            self.dead_ends.append(rep.goal)
+            self.failed_moves.append(((pose.x, pose.y), rep.goal))
         if cfg.memory == "cvm":  # regions visited (and found without the goal) get 0
             path = [(e[1], e[2]) for e in rep.executed] or [(stack.pose.x, stack.pose.y)]
             self.cvm.mark_visited([(pose.x, pose.y)] + path)
-            if action.r >= 0.5 and rep.path_length < 0.2:  # a move that got nowhere: not that way again
-                self.dead_ends.append(rep.goal)
+            if nowhere:
                 self.cvm.mark_visited([rep.goal], radius=cfg.dead_end_radius)
         rec.timing["execute"] = time.perf_counter() - t
         return rec
@@ -464,7 +472,7 @@ class WMNavAgent:
         cfg, pose = self.config, self.stack.pose
         cands = self.proposer.propose_exploration(nav, view, pose, explored=self.stack.occupancy,
                                                   steps_since_turnaround=self.since_turnaround if allow_turn else -1)
-        cands = self._reachable(self._not_back(cands, pose), pose)
+        cands = self._reachable(self._not_failed(self._not_back(cands, pose), pose), pose)
         rec.candidates = [_cand(c) for c in cands]
         real = [c for c in cands if not c.is_turn_around]
         turn = len(real) < len(cands)
@@ -502,6 +510,24 @@ class WMNavAgent:
         if not any(keep):
             return cands
         return _renumbered(cands, keep)
+
+    def _not_failed(self, cands: list, pose) -> list:
+        """`cands` without the moves that end within revisit_radius of the goal of a move that
+        got nowhere from within revisit_radius of the pose (the executor found no path it
+        would drive, or the robot was blocked), renumbered 1..n; possibly none. Without it the
+        same view offers the same marker step after step and the robot stands still to the
+        end (a goal point just past a doorway whose gap the inflated map has closed)."""
+        rad = self.config.revisit_radius
+        here = [g for s, g in self.failed_moves if math.hypot(s[0] - pose.x, s[1] - pose.y) <= rad]
+        if not here:
+            return cands
+
+        def failed(c) -> bool:
+            x, y = c.endpoint(pose)
+            return any(math.hypot(x - gx, y - gy) <= rad for gx, gy in here)
+
+        keep = [not failed(c) for c in cands if not c.is_turn_around]
+        return cands if all(keep) else _renumbered(cands, keep)
 
     def _reachable(self, cands: list, pose) -> list:
         """`cands` without the moves whose end point the executor cannot plan to
