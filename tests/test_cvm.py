@@ -168,6 +168,22 @@ def test_read_is_the_mean_over_each_area():
     assert 2.0 < cvm.read(areas)[0] < 10.0
 
 
+def test_cells_seen_from_close_by_read_zero_unless_the_goal_was_seen_there():
+    cvm = CuriosityValueMap()
+    navs = open_floor_navs(headings=(30.0, 90.0))
+    areas = cvm.areas(navs, Pose2D(0.0, 0.0, 0.0))
+    cvm.update(areas, [6.0, 10.0])
+    xs, ys = cell_centres(cvm, areas.window)
+    near = np.hypot(xs, ys) < 1.5
+    seen = cvm.read(areas, seen=near)
+    plain = cvm.read(areas)
+    assert plain[0] == pytest.approx(6.0) and 0.0 < seen[0] < 0.9 * plain[0]  # its near part reads 0
+    assert seen[1] == pytest.approx(10.0)  # the goal's 10 is kept where it was seen
+    assert cvm.read(areas, seen=np.zeros_like(near)) == plain
+    with pytest.raises(ValueError, match="shape"):
+        cvm.read(areas, seen=near[1:])
+
+
 def test_read_back_from_a_new_pose_and_best_direction():
     cvm = CuriosityValueMap()
     navs = open_floor_navs()

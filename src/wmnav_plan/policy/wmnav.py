@@ -87,6 +87,12 @@ class WMNavConfig:
     (known free floor next to unknown space) whose path leaves the robot within the
     direction's sector, weighted by its size and path distance (0 = the paper's read-back
     alone)."""
+    seen_reads_zero: bool = False
+    """Beyond the paper (preset g): the read-back counts the cells of the occupancy map's
+    explored layer (floor looked at from within its explored_range, WMNav's explored rays) as
+    0 unless the goal was seen there: a room looked round from inside without the goal reads
+    0 from every side, where the predictor's commonsense score for it ("TV monitors are
+    possible in bedrooms") would keep drawing the robot back in."""
     frontier_range: float = 5.0
     """Distance scale of the frontier term: a frontier d metres away by path counts
     exp(-d / this)."""
@@ -351,7 +357,7 @@ class WMNavAgent:
             areas = self.cvm.areas(navs, pose)
             seen = [i in rec.goal_views for i in range(len(scores))]
             self.cvm.update(areas, scores, goal_visible=seen)
-            values = np.asarray(self.cvm.read(areas), float)
+            values = np.asarray(self.cvm.read(areas, self._seen_in(areas) if cfg.seen_reads_zero else None), float)
             frontier = self._frontier_term(pano, pose)
             rec.frontier_values = [float(v) for v in frontier]
             if cfg.frontier_weight > 0:
@@ -376,6 +382,22 @@ class WMNavAgent:
             self.history.append(f"Step {self.k}: went towards {angles[best]} degrees (score {scores[best]:g}): "
                                 f"{explanations[best] or 'no explanation'}")
         return best, scores, explanations, located
+
+    def _seen_in(self, areas) -> np.ndarray | None:
+        """bool over the CVM window of `areas`: the cells in the occupancy map's explored
+        layer (None before the map has a view)."""
+        occ = self.stack.occupancy
+        i0, i1, j0, j1 = areas.window
+        if occ.state.size == 0 or i1 <= i0 or j1 <= j0:
+            return None
+        ii, jj = np.mgrid[i0:i1, j0:j1]
+        xs, ys = self.cvm.frame.centres(ii.ravel(), jj.ravel())
+        oi, oj = occ.cells(xs, ys)
+        h, w = occ.shape
+        inb = (oi >= 0) & (oi < h) & (oj >= 0) & (oj < w)
+        out = np.zeros(oi.shape, bool)
+        out[inb] = occ.explored[oi[inb], oj[inb]]
+        return out.reshape(ii.shape)
 
     def _frontier_term(self, pano: Panorama, pose) -> np.ndarray:
         """(K,) per direction, the best frontier group of the occupancy map a path leaves the

@@ -251,13 +251,19 @@ class CuriosityValueMap(Gridded):
         owner = np.argmin(gap, axis=0)
         return np.where(areas.masks.any(axis=0), owner, -1)
 
-    def read(self, areas: DirectionAreas) -> list[float]:
+    def read(self, areas: DirectionAreas, seen: np.ndarray | None = None) -> list[float]:
         """Mean value over each direction's own cells (those it covers nearest to its heading,
-        as `owners`; its whole area when it owns none); 0 for an empty area (no way on)."""
+        as `owners`; its whole area when it owns none); 0 for an empty area (no way on).
+        `seen`: bool over areas.window, cells looked at from close by (beyond the paper):
+        they read 0 unless they hold goal_score (the goal was seen there)."""
         i0, i1, j0, j1 = areas.window
         win = self._values[i0:i1, j0:j1]
         if not win.size:
             return [0.0] * len(areas.masks)
+        if seen is not None:
+            if seen.shape != win.shape:
+                raise ValueError(f"seen has shape {seen.shape}, the window {win.shape}")
+            win = np.where(seen & (win < self.config.goal_score), np.float32(0.0), win)
         owner = self.owners(areas)
         out = []
         for k, m in enumerate(areas.masks):
