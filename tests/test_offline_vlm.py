@@ -348,6 +348,16 @@ def test_explore_follows_the_subtask_room():
                subtask="go through the doorway towards the kitchen")["action"] == 1
 
 
+def test_explore_heads_towards_a_goal_in_view_that_no_marker_reaches():
+    sem = put(bedroom(480, 640), BED, 0.35, 0.4, 0.8, 0.9)  # small and far off, on the right
+    markers = (Marker(1, 100, 300), Marker(2, 450, 330))    # neither ends at it
+    vlm = OfflineVLM()
+    reply = ask(vlm, "explore_action", image(sem, markers), n_markers=2)
+    assert reply["action"] == 2 and "towards the bed" in reply["reason"], reply
+    # without the bed the farther marker wins
+    assert ask(vlm, "explore_action", image(bedroom(480, 640), markers), n_markers=2)["action"] == 1
+
+
 # -- goal_action -----------------------------------------------------------------------------
 def test_goal_action_picks_the_marker_at_the_goal():
     sem = put(bedroom(480, 640), BED, 0.5, 0.7, 0.55, 0.85)  # rows 240..335, cols 352..543

@@ -2,10 +2,13 @@
 whether to stop.
 
 explore_action, per marker, from the patch around its end point (u, v):
-  value = w_goal * goal + w_room * P(goal | floor room there) + w_new * (another room than the
-  one the robot stands in) + w_target * (the room the subtask names) + w_far * (1 - v / H)
+  value = w_goal * goal + w_bearing * toward + w_room * P(goal | floor room there)
+          + w_new * (another room than the one the robot stands in)
+          + w_target * (the room the subtask names) + w_far * (1 - v / H)
           - w_wall * wall fraction of the patch,
-with goal = 1 - d / (3 tol) for goal pixels within 3 tol pixels of the end point. A marker is
+with goal = 1 - d / (3 tol) for goal pixels within 3 tol pixels of the end point, and toward =
+1 - |u - u_goal| / (W / 2) for a goal in view (u_goal its centre column): the move most in
+its direction when no marker reaches it (a goal seen far off, across a room). A marker is
 poor when floor covers less than `poor_floor_frac` of its patch and no goal is near it; the
 reply is 0 (turn around) when no marker is given or every marker is poor, else the best
 marker (ties: the lower number). A marker numbered 0 (the drawn turn-around) is never
@@ -53,6 +56,8 @@ class ActionConfig:
     """A marker whose patch has less floor than this (and no goal near) is poor."""
     w_goal: float = 1.0
     """Weight of goal pixels near the end point."""
+    w_bearing: float = 0.5
+    """Weight of heading towards a goal in view (its centre column; see the module doc)."""
     w_room: float = 0.3
     """Weight of P(goal | room) of the floor at the end point."""
     w_new: float = 0.25
@@ -97,16 +102,20 @@ def explore_choice(semantic: np.ndarray, labels: dict[int, SemanticLabel], marke
     for m, d in zip(markers, dists):
         patch = read_patch(semantic, labels, g, m.u, m.v, radius, reading_cfg)
         goal = max(0.0, 1.0 - d / (3.0 * tol)) if whole.goal_visible else 0.0
+        toward = (max(0.0, 1.0 - abs(m.u - whole.goal_center[0]) / (0.5 * whole.width))
+                  if whole.goal_visible and whole.goal_center is not None else 0.0)
         if patch.floor_frac < cfg.poor_floor_frac and goal == 0.0:
             continue
         room = patch.dominant_room
         p_room = priors.room(room, g) if room else cfg.unknown_room_prior
         new = room is not None and whole.current_room is not None and room != whole.current_room
         target = room is not None and room == target_room
-        value = (cfg.w_goal * goal + cfg.w_room * p_room + cfg.w_new * new + cfg.w_target * target
+        value = (cfg.w_goal * goal + cfg.w_bearing * toward + cfg.w_room * p_room + cfg.w_new * new + cfg.w_target * target
                  + cfg.w_far * (1.0 - m.v / whole.height) - cfg.w_wall * patch.wall_frac)
         if goal > 0:
             notes[m.number] = f"it ends next to the {object_name(g)}"
+        elif toward > 0.5:
+            notes[m.number] = f"it heads towards the {object_name(g)} in view"
         elif target or new:
             notes[m.number] = f"it leads into the {ROOM_NAMES[room]}"
         elif room:
