@@ -349,6 +349,31 @@ def test_look_ahead_sees_an_unmapped_box_and_replans_around_it(prior):
     assert 1 in front  # the box's front face is on the map now
 
 
+@pytest.mark.parametrize("look", [True, False])
+def test_after_turning_first_the_robot_looks_along_its_path(look):
+    """The goal is 2 m to the robot's right, a box on the way 1 m off that the map does not
+    hold (unknown there: the panorama saw that bearing only with a view's edge). The robot turns in place
+    to the path, looks (ExecutorConfig.look_after_turn), finds the path blocked and goes
+    round the box; without the look it drives through it (no look-ahead while driving here)."""
+    from test_occupancy import Scene
+
+    box = (-0.4, -1.4, 0.4, -1.0, 1.0)
+    robot = SeeingRobot(Pose2D(0.0, 0.0, 0.0), Scene(room=None, boxes=[box]))
+    ekf = PoseEKF()
+    ekf.reset(robot.pose, 0.01, 0.01)
+    occ = OccupancyMap.from_layout(np.full((200, 200), -1, np.int8), (-5.0, -5.0), OccupancyConfig(stride=1))
+    ex = OptimisingExecutor(Driver(robot, ekf), occ, ExecutorConfig(recheck_s=None, look_after_turn=look))
+    rep = ex.execute(PolarAction(2.0, -math.pi / 2))
+    assert rep.reached and rep.turns_first >= 1, (rep.reason, rep.detail)
+    xs = np.array([e[1] for e in rep.executed])
+    ys = np.array([e[2] for e in rep.executed])
+    through = np.any((xs > box[0]) & (xs < box[2]) & (ys > box[1]) & (ys < box[3]))
+    assert (robot.captures > 0) == look
+    assert through != look
+    if look:
+        assert rep.replans == 1 and len(rep.planned_paths) == 2
+
+
 def test_look_ahead_asks_for_the_maps_resolution_and_still_sees_the_box():
     """With the map's default stride (2 at 320 x 240) the look-ahead asks the camera for a
     view at half the resolution (`OccupancyConfig.capture_scale`), not the full one: the box

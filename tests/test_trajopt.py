@@ -237,8 +237,7 @@ def test_a_plan_starting_just_behind_the_robot_is_not_driven_backwards(rooms, op
     """The plan starts where the robot stood when it was planned; after its turn towards
     the path the robot is a few centimetres ahead of that point. With start_join_radius the
     reference joins the path beyond that gap: no turn round to reach the point behind and
-    back (seen in the stack: 5-6 s of a 9.6 s reference for a 1.65 m move). Off by default
-    (see TrajOptConfig.start_join_radius)."""
+    back (seen in the stack: 5-6 s of a 9.6 s reference for a 1.65 m move)."""
     path = densify(np.array([[1.96, 4.0], [3.6, 4.0]]), 0.05)  # starts 4 cm behind the robot
     x0 = np.array([2.0, 4.0, 0.0, 0.0, 0.0])                  # facing along the path
     joined = path_from(x0[:2], path, 0.15)
@@ -248,8 +247,9 @@ def test_a_plan_starting_just_behind_the_robot_is_not_driven_backwards(rooms, op
     dense = traj.sample(np.linspace(0.0, traj.duration, 400))
     assert np.all(np.abs(dense[:, 2]) < math.radians(10))     # never turns away from the path
     assert traj.duration < 1.5 * (1.6 / optimizer.config.v_max)
-    # with the join switched off (the default) the reference turns round twice: a longer move
-    old = optimizer.solve(rooms, path, x0)
+    assert TrajOptConfig().start_join_radius == 0.15
+    # with the join switched off the reference turns round twice: a longer move
+    old = TrajectoryOptimizer(TrajOptConfig(start_join_radius=0.0)).solve(rooms, path, x0)
     assert old.duration > traj.duration + 2.0
     # every point of a path inside the radius: the last one is kept (a short move still ends there)
     assert np.allclose(path_from(x0[:2], path[:2], 0.15), [x0[:2], path[1]])

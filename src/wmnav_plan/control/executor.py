@@ -23,7 +23,9 @@ looks clear) sweeps a forward arc while turning, through space the camera cannot
 wall nearer than the depth camera's min_depth leaves no reading, so it stays unknown (free for
 planning). This was the cause of the contacts in ProcTHOR episodes: a start (or a stop)
 facing a wall 0.2-0.3 m away, then a goal to the side; the arc hit the wall, and every replan
-repeated it.
+repeated it. After the turn the robot looks along the path (`look_after_turn`) and replans
+if the view shows it blocked: the panorama sees the floor near the robot only from farther
+away at its views' edges.
 
 Recovery, never an exception: no path, or for a move to a marker in view only a detour much
 longer than the move (`max_detour`, counted as a "detour" fallback) -> rotate in place towards
@@ -48,7 +50,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from wmnav_plan.grid import polyline_length
+from wmnav_plan.grid import densify, polyline_length
 from wmnav_plan.perception.occupancy import OccupancyMap
 from wmnav_plan.planning.gridmap import GridMap
 from wmnav_plan.planning.ompl_planner import OMPLPlanner, PlannerConfig
@@ -112,6 +114,13 @@ class ExecutorConfig:
     heading, degrees (None = never; see the module docstring)."""
     turn_first_lookahead: float = 0.3
     """The path's initial direction is towards its first point this far from the robot, metres."""
+    look_after_turn: bool = True
+    """After turning first, capture the forward view, integrate it and replan if the path now
+    crosses an inflated obstacle: the path's direction is then at the view's centre, where the
+    camera sees the floor from 0.88 m, where the panorama may have seen it only with a view's
+    edge (from about 1.25 m: the image's edges look less steeply down). Furniture 1 m ahead
+    beside the path at such a bearing was never mapped, and the first move touched it
+    (generated episode 17, ProcTHOR 13 and 15, with TrajOptConfig.start_join_radius 0.15)."""
     back_off_distance: float = 0.15
     """How far a recovery reverses at most, metres (less when the map shows an obstacle behind)."""
     back_off_into_unknown: bool = True
@@ -286,8 +295,17 @@ class OptimisingExecutor:
             rep.count_fallback(f"ompl_{plan.fallback}")
         if math.hypot(plan.goal_used[0] - p.x, plan.goal_used[1] - p.y) < cfg.goal_tolerance:
             return "reached"
+        turned = rep.turns_first
         if not self._turn_first(plan.path, rep):
             return "collision"
+        if cfg.look_after_turn and rep.turns_first > turned:
+            self._look(rep)
+            ahead = densify(plan.path, 0.5 * self.occupancy.resolution)
+            q = d.pose
+            ahead = ahead[np.hypot(ahead[:, 0] - q.x, ahead[:, 1] - q.y) > 0.2]
+            if len(ahead) and not bool(np.all(self.grid(goal).points_valid(ahead))):
+                d.stop(rep)
+                return "blocked"
         p = d.pose
         x0 = np.array([p.x, p.y, p.yaw, d.v_meas, d.omega_meas])
         with Stopwatch() as sw:

@@ -165,15 +165,17 @@ class TrajOptConfig:
     """|a| limit, m/s^2."""
     alpha_max: float = 3.0
     """|alpha| limit, rad/s^2."""
-    start_join_radius: float = 0.0
+    start_join_radius: float = 0.15
     """The path's leading points within this distance of the start state are dropped and the
-    start joins the first point beyond it (`path_from`), metres; 0 (the default) keeps every
-    point. 0.15 saves the turn round in place that a plan starting a few cm behind the robot
-    costs (generated house 0, 8 steps: 105 -> 65 s of sim time, a decision step ~0.15 s
-    less wall time), but in the benchmark (30 + 30 episodes, their first 3 steps, preset f)
-    it let 3 first moves touch furniture against 1: the turn round had swept the camera past
-    bearings the six panorama views see only from farther away (their image edges look
-    less steeply down), and what it saw was on the map before the robot drove."""
+    start joins the first point beyond it (`path_from`), metres; 0 keeps every point. It
+    saves the turn round in place that a plan starting a few cm behind the robot costs
+    (generated house 0, 8 steps: 105 -> 65 s of sim time); that turn round also held the
+    reference still for over 3 s, so the executor judged the robot stuck, backed off and
+    replanned (7 of the 22 moves of the README's first command). Without the executor's look
+    after turning first (ExecutorConfig.look_after_turn) it let 3 first moves of the
+    benchmark (30 + 30 episodes, their first 3 steps, preset f) touch furniture against 1:
+    the turn round had swept the camera past bearings the six panorama views see only from
+    farther away, and what it saw was on the map before the robot drove."""
     trust_radius_min: float = 0.02
     """Smallest trust-disc radius, metres (where the reference grazes an obstacle)."""
     trust_radius_max: float = 0.3
