@@ -175,7 +175,10 @@ class TrajOptConfig:
     after turning first (ExecutorConfig.look_after_turn) it let 3 first moves of the
     benchmark (30 + 30 episodes, their first 3 steps, preset f) touch furniture against 1:
     the turn round had swept the camera past bearings the six panorama views see only from
-    farther away, and what it saw was on the map before the robot drove."""
+    farther away, and what it saw was on the map before the robot drove. With that look,
+    preset f on all 113 episodes of the benchmark's two sets (bench/results/f_*_all): 1
+    contact and 2 false-positive stops at 0.15, 2 and 2 at 0 (SR 0.87 / 0.93 against 0.89 /
+    0.95, SPL 0.55 / 0.55 against 0.55 / 0.53), with 25 % less sim time per decision step."""
     trust_radius_min: float = 0.02
     """Smallest trust-disc radius, metres (where the reference grazes an obstacle)."""
     trust_radius_max: float = 0.3
