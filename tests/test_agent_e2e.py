@@ -141,8 +141,10 @@ def test_text_image_memory_sends_the_trajectory_map_and_the_offline_vlm_reads_it
         (x0, y0, _), (x1, y1, yaw1) = res.trace.records[k - 1].pose_est, res.trace.records[k].pose_est
         if math.hypot(x1 - x0, y1 - y0) >= 1.0:
             back = math.degrees(math.atan2(y0 - y1, x0 - x1) - yaw1) % 360
-            sector = min(PANORAMA_ANGLES, key=lambda a: abs((a - back + 180) % 360 - 180))
-            assert reading.sectors[sector].path_share > 0.1, (back, reading)
+            # the sector holding that direction, or both when it lies within 10 degrees of
+            # their border (the path then splits between them)
+            near = [a for a in PANORAMA_ANGLES if abs((a - back + 180) % 360 - 180) <= 40.0]
+            assert max(reading.sectors[a].path_share for a in near) > 0.1, (back, reading)
         assert math.isfinite(reading.heading_deg)
         with_map = json.loads(backend.vlm.complete(req).text)
         without = json.loads(backend.vlm.complete(replace(req, images=[mos])).text)
