@@ -63,6 +63,14 @@ def test_tiny_house_picture():
     assert _rgb(img, fr, (3.3, 0.6 + 0.3)) == START_COLOR  # arrow along +y from the start
 
 
+def test_an_episode_start_replaces_the_house_start():
+    h = _tiny()
+    fr = topdown_frame(h, resolution=0.02)
+    img = render_topdown(h, resolution=0.02, labels=False, legend=False, start=(1.0, 1.0, 0.0))
+    assert _rgb(img, fr, (1.0 + 0.3, 1.0)) == START_COLOR  # arrow along +x from the given start
+    assert _rgb(img, fr, (3.3, 0.6 + 0.3)) != START_COLOR  # the house's own start is not drawn
+
+
 def test_generated_house_colours(house):
     img = render_topdown(house, resolution=0.02, labels=False, legend=False)
     fr = topdown_frame(house, resolution=0.02)

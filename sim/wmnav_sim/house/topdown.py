@@ -151,12 +151,15 @@ def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float, color:
 def render_topdown(house: House, resolution: float = 0.02, *, margin: float = 0.5,
                    paths: list[tuple[np.ndarray, Color]] | None = None,
                    points: list[tuple[tuple[float, float], Color, str]] | None = None,
-                   labels: bool = True, legend: bool = True) -> np.ndarray:
+                   labels: bool = True, legend: bool = True,
+                   start: tuple[float, float, float] | None = None) -> np.ndarray:
     """The top-down picture, uint8 RGB (H, W, 3), +y up; see `topdown_frame` for its pixels.
 
     paths: world-frame polylines ((N, 2) metres) with their RGB colour; points: world (x, y)
     with an RGB colour and a text label ("" for none). labels: category names on the objects.
-    legend: a panel to the right listing the room types and object categories present."""
+    legend: a panel to the right listing the room types and object categories present.
+    start: the start pose (x, y, yaw) drawn as the arrow; the house's own start if None (an
+    episode's start is usually elsewhere)."""
     fr = topdown_frame(house, resolution, margin)
     ppm = 1.0 / resolution  # pixels per metre
     img = np.empty((fr.height, fr.width, 3), dtype=np.uint8)
@@ -193,7 +196,7 @@ def render_topdown(house: House, resolution: float = 0.02, *, margin: float = 0.
         cv2.circle(img, c, max(2, int(round(0.08 * ppm))), tuple(int(v) for v in color), -1, cv2.LINE_AA)
         if label:
             _text(img, label, (c[0] + int(0.1 * ppm), c[1] - int(0.1 * ppm)), scale, tuple(int(v) for v in color))
-    sx, sy, syaw = house.start
+    sx, sy, syaw = house.start if start is None else start
     tip = (sx + 0.5 * math.cos(syaw), sy + 0.5 * math.sin(syaw))
     cv2.circle(img, _px(fr, (sx, sy)), max(2, int(round(RobotSpec().radius * ppm))), START_COLOR, max(1, int(0.03 * ppm)), cv2.LINE_AA)
     cv2.arrowedLine(img, _px(fr, (sx, sy)), _px(fr, tip), START_COLOR, max(1, int(round(0.04 * ppm))), cv2.LINE_AA,

@@ -160,14 +160,14 @@ class RunRecorder:
             return
         paths = [(p, (120, 120, 255)) for p in planned]
         paths += [(result.est_path[:, :2], (255, 160, 0)), (result.true_path[:, :2], (220, 30, 30))]
-        points = [((result.spec.start[0], result.spec.start[1]), (0, 160, 0), "start")]
+        points = []
         for o in house.objects_of(result.spec.goal_category):
             points.append(((o.center[0], o.center[1]), (200, 0, 200), "goal"))
         for rec in result.trace.records:
             if rec.goal_point is not None:
                 points.append((rec.goal_point, (0, 0, 0), "located"))
                 break
-        save_topdown(house, self.out / "topdown.png", paths=paths, points=points)
+        save_topdown(house, self.out / "topdown.png", paths=paths, points=points, start=tuple(result.spec.start))
 
 
 def annotated_choice(pano: Panorama, rec: StepRecord) -> np.ndarray | None:
