@@ -88,11 +88,13 @@ class WMNavConfig:
     direction's sector, weighted by its size and path distance (0 = the paper's read-back
     alone)."""
     seen_reads_zero: bool = False
-    """Beyond the paper (preset g): the read-back counts the cells of the occupancy map's
-    explored layer (floor looked at from within its explored_range, WMNav's explored rays) as
-    0 unless the goal was seen there: a room looked round from inside without the goal reads
-    0 from every side, where the predictor's commonsense score for it ("TV monitors are
-    possible in bedrooms") would keep drawing the robot back in."""
+    """Beyond the paper, off in every preset: the read-back counts the cells of the occupancy
+    map's explored layer (floor looked at from within its explored_range, WMNav's explored
+    rays) as 0 unless the goal was seen there: a room looked round from inside without the goal
+    reads 0 from every side, where the predictor's commonsense score for it ("TV monitors are
+    possible in bedrooms") would keep drawing the robot back in. Measured on preset g (30 + 30
+    episodes, bench/results/variants_20261222b): SR / SPL 0.90 / 0.51 and 0.87 / 0.43 with it,
+    0.90 / 0.53 and 0.93 / 0.46 without, so it stays off."""
     frontier_range: float = 5.0
     """Distance scale of the frontier term: a frontier d metres away by path counts
     exp(-d / this)."""
