@@ -699,7 +699,6 @@ def test_a_move_that_got_nowhere_is_not_offered_again_from_there(preset):
     assert math.dist(*ends) > agent.config.revisit_radius  # not the same marker again
 
 
-
 def test_failed_moves_are_judged_from_where_they_started():
     from wmnav_plan.policy.proposer import Candidate
 

@@ -300,10 +300,7 @@ class OptimisingExecutor:
             return "collision"
         if cfg.look_after_turn and rep.turns_first > turned:
             self._look(rep)
-            ahead = densify(plan.path, 0.5 * self.occupancy.resolution)
-            q = d.pose
-            ahead = ahead[np.hypot(ahead[:, 0] - q.x, ahead[:, 1] - q.y) > 0.2]
-            if len(ahead) and not bool(np.all(self.grid(goal).points_valid(ahead))):
+            if self._points_blocked(densify(plan.path, 0.5 * self.occupancy.resolution), goal):
                 d.stop(rep)
                 return "blocked"
         p = d.pose
@@ -417,8 +414,14 @@ class OptimisingExecutor:
     def _path_blocked(self, ref, tau: float) -> bool:
         """Whether the rest of the reference now crosses an inflated obstacle (ignoring the
         first 0.2 m, where the robot is)."""
-        pts = self._rest_of_path(ref, tau)
-        return bool(len(pts)) and not bool(np.all(self.grid().points_valid(pts)))
+        return self._points_blocked(self._rest_of_path(ref, tau))
+
+    def _points_blocked(self, pts: np.ndarray, *extra: tuple[float, float]) -> bool:
+        """Whether a point of `pts` (n, 2) farther than 0.2 m from the pose estimate (where the
+        robot is) lies on an inflated obstacle of the planning grid (`grid(*extra)`)."""
+        p = self.driver.pose
+        pts = pts[np.hypot(pts[:, 0] - p.x, pts[:, 1] - p.y) > 0.2]
+        return bool(len(pts)) and not bool(np.all(self.grid(*extra).points_valid(pts)))
 
 
 def _plain_reference(path: np.ndarray, x0: np.ndarray, tcfg: TrajOptConfig, grid: GridMap) -> TimedReference:

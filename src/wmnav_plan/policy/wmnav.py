@@ -523,17 +523,8 @@ class WMNavAgent:
         that would leave no move."""
         cfg = self.config
         back = self.stood[-1 - cfg.revisit_steps:-1] if cfg.revisit_steps > 0 else []
-        if not back:
-            return cands
-
-        def returns(c) -> bool:
-            x, y = c.endpoint(pose)
-            return any(math.hypot(x - bx, y - by) <= cfg.revisit_radius for bx, by in back)
-
-        keep = [not returns(c) for c in cands if not c.is_turn_around]
-        if not any(keep):
-            return cands
-        return _renumbered(cands, keep)
+        keep = self._ending_away(cands, pose, back)
+        return cands if not back or not any(keep) else _renumbered(cands, keep)
 
     def _not_failed(self, cands: list, pose) -> list:
         """`cands` without the moves that end within revisit_radius of the goal of a move that
@@ -543,15 +534,19 @@ class WMNavAgent:
         end (a goal point just past a doorway whose gap the inflated map has closed)."""
         rad = self.config.revisit_radius
         here = [g for s, g in self.failed_moves if math.hypot(s[0] - pose.x, s[1] - pose.y) <= rad]
-        if not here:
-            return cands
-
-        def failed(c) -> bool:
-            x, y = c.endpoint(pose)
-            return any(math.hypot(x - gx, y - gy) <= rad for gx, gy in here)
-
-        keep = [not failed(c) for c in cands if not c.is_turn_around]
+        keep = self._ending_away(cands, pose, here)
         return cands if all(keep) else _renumbered(cands, keep)
+
+    def _ending_away(self, cands: list, pose, points: list[tuple[float, float]]) -> list[bool]:
+        """Per candidate that is not the turn-around: its end point lies farther than
+        revisit_radius from every one of `points`."""
+        rad = self.config.revisit_radius
+
+        def away(c) -> bool:
+            x, y = c.endpoint(pose)
+            return all(math.hypot(x - px, y - py) > rad for px, py in points)
+
+        return [away(c) for c in cands if not c.is_turn_around]
 
     def _reachable(self, cands: list, pose) -> list:
         """`cands` without the moves whose end point the executor cannot plan to
