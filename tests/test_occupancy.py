@@ -523,3 +523,37 @@ def test_mark_contact_marks_the_footprint_rim_ahead_only():
     assert ang.min() > 90 - 45 - 10 and ang.max() < 90 + 45 + 10  # ahead only (a cell's slack)
     assert ang.min() < 90 - 30 and ang.max() > 90 + 30  # the whole arc
     assert m.inflated[int((rim + 2.0) / cfg.resolution), 40]  # and inflated like any obstacle
+
+
+def test_a_low_top_cut_by_the_lower_image_edge_is_presumed_to_reach_on_towards_the_robot():
+    """A 0.11 m footstool top from 0.25 m to 1.0 m ahead: the lowest image row sees it only
+    from ~0.75 m on. With below_frame its top is presumed to reach on under the frame (for
+    planning only: the state stays unknown); a wall whose face the lowest row sees is not
+    continued; a later view that sees the cells ends the presumption; off by default."""
+    spec = CameraSpec(width=320, height=240)
+    here = Pose2D(0.0, 0.0, 0.0)
+    stool = Scene(None, [(0.25, -0.4, 1.0, 0.4, 0.11)])
+    m = omap(below_frame=0.4)
+    m.integrate(view_of(stool, spec, here), here)
+    pres = m.presumed
+    assert pres.any()
+    xs = [m.to_world(i, j)[0] for i, j in np.argwhere(pres)]
+    r_min = m.config.inflation_radius + m.config.resolution
+    assert min(xs) >= r_min - m.config.resolution and max(xs) <= 0.8
+    i, j = m.to_cell(0.5, 0.0)
+    assert pres[i, j] and m.state[i, j] == UNKNOWN
+    assert m.inflated_unknown_edge(0.0)[m.to_cell(0.3, 0.0)]  # the robot centre is kept off it
+    assert not m.inflated[m.to_cell(0.3, 0.0)]
+    assert not pres[m.to_cell(0.0, 0.0)]  # its own place stays plannable
+    # the same top, seen from 0.8 m back: the cells are observed, nothing is presumed any more
+    back = Pose2D(-0.8, 0.0, 0.0)
+    m.integrate(view_of(stool, spec, back), back)
+    assert not m.presumed[i, j] and m.state[i, j] == OCCUPIED
+    # a wall face in the lowest row is not continued towards the robot
+    wall = Scene((-5.0, -5.0, 0.7, 5.0), [])
+    w = omap(below_frame=0.4)
+    w.integrate(view_of(wall, spec, here), here)
+    assert not w.presumed.any()
+    off = omap()
+    off.integrate(view_of(stool, spec, here), here)
+    assert not off.presumed.any()

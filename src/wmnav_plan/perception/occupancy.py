@@ -103,6 +103,12 @@ class OccupancyConfig:
     0.3 m. The cost: objects behind others (a TV on a stand) are harder to get within the
     stop distance of (on 30 + 30 benchmark episodes, preset f: 4 contacts -> 0, ProcTHOR SPL
     0.48 -> 0.54, generated SR / SPL 1.00 / 0.54 -> 0.90 / 0.42; bench/results/f_variants_20261222)."""
+    below_frame: float = 0.0
+    """How far an obstacle cut by a view's lower edge is presumed to continue towards the
+    camera, metres, for planning only (0 = off; see `presumed`). The lowest image row meets
+    the floor about 0.86 m out (0.88 m height, 14 deg pitch, 62 deg vertical FoV); a low object
+    whose top that row sees (a 0.11 m footstool 0.3 m beside the start) reaches on into the
+    blind disc, where no view ever maps it before the robot drives past."""
     clear_footprint: bool = True
     """Mark the cells under the robot (robot_radius) free at every view."""
     explored_range: float = 1.7
@@ -193,6 +199,7 @@ class OccupancyMap(Gridded):
         self._zmin = np.zeros((0, 0), np.float32)  # lowest obstacle point per cell, inf = none
         self._ztop = np.zeros((0, 0), np.float32)  # highest obstacle point per cell, -inf = none
         self._observed, self._explored, self._inflated_arr = (np.zeros((0, 0), bool) for _ in range(3))
+        self._presumed = np.zeros((0, 0), bool)  # see `presumed`
         self._stale = False  # the state and inflated layers lag the log-odds (see _state)
         # Inflated iff a cell centre is within radius + half a cell of an occupied centre,
         # i.e. the same test as NavGrid's "navigable" (distance to the cell edge > radius).
@@ -242,6 +249,14 @@ class OccupancyMap(Gridded):
         """bool (H, W): cell centre within inflation_radius + half a cell of an occupied cell
         centre, i.e. NavGrid's "not navigable" test (live array)."""
         return self._inflated
+
+    @property
+    def presumed(self) -> np.ndarray:
+        """bool (H, W): cells still unknown that an obstacle cut by a view's lower edge is
+        presumed to reach (`OccupancyConfig.below_frame`); planning treats them as occupied
+        (`inflated_unknown_edge`), while the state layer keeps them unknown. A view that sees a
+        cell ends its presumption."""
+        return self._presumed & ~self._observed
 
     @property
     def explored(self) -> np.ndarray:
@@ -369,14 +384,18 @@ class OccupancyMap(Gridded):
 
     def inflated_unknown_edge(self, edge: float) -> np.ndarray:
         """bool (H, W): `inflated`, plus every cell within the inflation radius (the same
-        kernel) of an unknown cell lying within `edge` metres of an occupied one: a wall or a
-        door frame seen only in part continues into the unknown cells beside it. edge <= 0:
-        a copy of `inflated`."""
-        if edge <= 0 or self._state.size == 0:
+        kernel) of an unknown cell lying within `edge` metres of an occupied one (a wall or a
+        door frame seen only in part continues into the unknown cells beside it) or `presumed`
+        (an obstacle cut by a view's lower edge continues under it). edge <= 0 and nothing
+        presumed: a copy of `inflated`."""
+        if self._state.size == 0:
             return self._inflated.copy()
-        occ = (self._state == OCCUPIED).astype(np.uint8)
-        near = cv2.dilate(occ, _disc_kernel(edge / self.resolution), borderType=cv2.BORDER_CONSTANT, borderValue=0)
-        rim = ((near > 0) & (self._state == UNKNOWN)).astype(np.uint8)
+        rim = self.presumed
+        if edge > 0:
+            occ = (self._state == OCCUPIED).astype(np.uint8)
+            near = cv2.dilate(occ, _disc_kernel(edge / self.resolution), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+            rim = rim | ((near > 0) & (self._state == UNKNOWN))
+        rim = rim.astype(np.uint8)
         if not rim.any():
             return self._inflated.copy()
         return self._inflated | (cv2.dilate(rim, self._kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0)
@@ -424,6 +443,7 @@ class OccupancyMap(Gridded):
         self._logodds, self._zmin = grown(self._logodds, 0.0), grown(self._zmin, np.inf)
         self._ztop = grown(self._ztop, -np.inf)
         self._observed, self._explored = grown(self._observed, False), grown(self._explored, False)
+        self._presumed = grown(self._presumed, False)
         self._stale = True  # the state and inflated layers are derived again at the next read
 
     # -- integration ----------------------------------------------------------------------
@@ -457,6 +477,9 @@ class OccupancyMap(Gridded):
         occ = self._obstacle_cells(obst_pts)
         free = self._carve(dx, dy, z, r, obstacle, cam, pts.v[ok] // st, pts.u[ok] // st, grid, zmin_eff)
         free &= ~occ
+        if cfg.below_frame > 0:
+            self._presume_below_frame(dx, dy, z, r, obstacle, pts.v[ok] // st, pts.u[ok] // st, grid,
+                                      max(1, round(view.spec.fx * math.radians(3.0) / st)), cam)
         lo[occ] += cfg.hit_logodds
         lo[free] += cfg.miss_logodds
         np.clip(lo, cfg.logodds_min, cfg.logodds_max, out=lo)
@@ -568,6 +591,45 @@ class OccupancyMap(Gridded):
         out = np.zeros(self._logodds.size, bool)
         out[flat[zmin_eff.reshape(-1)[flat] <= height + cfg.clear_tolerance]] = True
         return out.reshape(self.shape)
+
+    def _presume_below_frame(self, dx: np.ndarray, dy: np.ndarray, z: np.ndarray, r: np.ndarray,
+                             obstacle: np.ndarray, row: np.ndarray, col: np.ndarray, grid: tuple[int, int],
+                             up: int, cam: np.ndarray) -> None:
+        """Mark `presumed` the cells from each obstacle point of the lowest pixel row on a
+        horizontal surface (a top) back towards the camera over below_frame metres, no nearer to
+        it than the inflation radius + one cell (the robot's own place stays plannable).
+
+        A top: the point `up` rows higher in the same column (about 3 deg) lies at the same
+        height (within 3 cm) and farther out (by 3 cm or more). A vertical face (a wall, a
+        cabinet's front) seen there rises instead, and the floor in front of it is free, so it
+        is not continued. row, col: each point's place in the strided pixel grid `grid`."""
+        bottom_row = grid[0] - 1
+        bottom = obstacle & (row == bottom_row)
+        if not np.any(bottom) or bottom_row - up < 0:
+            return
+        cfg, res = self.config, self.config.resolution
+        zg, rg = np.full(grid, np.nan), np.full(grid, np.nan)
+        zg[row, col], rg[row, col] = z, r
+        c = col[bottom]
+        z_up, r_up = zg[bottom_row - up, c], rg[bottom_row - up, c]
+        with np.errstate(invalid="ignore"):
+            top = (np.abs(z_up - z[bottom]) < 0.03) & (r_up > r[bottom] + 0.03)
+        if not np.any(top):
+            return
+        bottom[np.flatnonzero(bottom)[~top]] = False
+        r, ux, uy = r[bottom], dx[bottom] / r[bottom], dy[bottom] / r[bottom]
+        lo = np.maximum(r - cfg.below_frame, cfg.inflation_radius + res)
+        span = r - lo
+        m = span > 0
+        if not np.any(m):
+            return
+        lo, span, ux, uy = lo[m], span[m], ux[m], uy[m]
+        n = np.ceil(span / (0.5 * res)).astype(np.int64) + 1
+        idx = np.repeat(np.arange(len(n)), n)
+        k = np.arange(len(idx)) - np.repeat(np.cumsum(n) - n, n)
+        s = lo[idx] + span[idx] * (k / (n[idx] - 1))
+        flat = self._flat(float(cam[0]) + ux[idx] * s, float(cam[1]) + uy[idx] * s)
+        self._presumed.reshape(-1)[flat] = True
 
     def _update_explored(self, dx, dy, r, obstacle, seen, cx, cy, heading, hfov_deg) -> None:
         cfg, res, n, hfov = self.config, self.config.resolution, self.config.explored_rays, math.radians(hfov_deg)
