@@ -535,31 +535,3 @@ def test_reachable_says_which_goals_the_planner_would_refuse():
     rep = ex.execute(PolarAction(math.hypot(4.0, 3.0), math.atan2(3.0, 4.0)))  # to (2, 2)
     assert rep.reason == "no_path" and "walled off" in rep.detail
     assert NaiveExecutor(Driver(robot, ekf)).reachable(goals).tolist() == [True] * 4
-
-
-def test_presumed_cells_are_planned_round_and_dropped_near_ones_first_where_they_leave_no_way():
-    """Unknown space (free for planning) with presumed cells: a ring of near ones boxing the
-    robot in, and a line of below-the-frame ones across the way. The ring leaves no path, so
-    the plan drops the near kind (counted "presumption") and still goes round the line; without
-    the ring, nothing is dropped."""
-    from wmnav_plan.perception.occupancy import PRESUMED_BELOW_FRAME, PRESUMED_NEAR
-
-    def occ_with(ring: bool) -> OccupancyMap:
-        layout = np.full((200, 200), -1, dtype=np.int8)
-        layout[95:106, 95:106] = 0  # the robot's own place, seen
-        occ = OccupancyMap.from_layout(layout, (-5.0, -5.0))
-        yy, xx = (np.mgrid[0:200, 0:200] + 0.5) * occ.resolution - 5.0
-        rr = np.hypot(xx, yy)
-        if ring:
-            occ._presumed[(rr > 0.42) & (rr < 0.5)] |= PRESUMED_NEAR
-        occ._presumed[(np.abs(xx - 1.5) < 0.05) & (np.abs(yy) < 1.0)] |= PRESUMED_BELOW_FRAME
-        return occ
-
-    for ring in (True, False):
-        robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
-        ex = make(robot, occ_with(ring))
-        assert ex.reachable([(3.0, 0.0)]).tolist() == [True]
-        rep = ex.execute(PolarAction(3.0, 0.0))
-        assert rep.reached, rep.detail
-        assert rep.fallbacks.get("presumption", 0) == (1 if ring else 0), rep.fallbacks
-        assert np.max(np.abs(rep.planned_paths[-1][:, 1])) > 1.0  # round the below-the-frame line

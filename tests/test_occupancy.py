@@ -12,15 +12,7 @@ from scipy import ndimage
 
 from wmnav_plan.interfaces import CameraSpec, CameraView, Pose2D
 from wmnav_plan.perception.depth import join_neighbours, unproject
-from wmnav_plan.perception.occupancy import (
-    FREE,
-    OCCUPIED,
-    PRESUMED_BELOW_FRAME,
-    PRESUMED_NEAR,
-    UNKNOWN,
-    OccupancyConfig,
-    OccupancyMap,
-)
+from wmnav_plan.perception.occupancy import FREE, OCCUPIED, UNKNOWN, OccupancyConfig, OccupancyMap
 
 SMALL = CameraSpec(width=160, height=120)
 """A low-resolution camera for speed; maps of it use every pixel (stride 1)."""
@@ -543,54 +535,25 @@ def test_a_low_top_cut_by_the_lower_image_edge_is_presumed_to_reach_on_towards_t
     stool = Scene(None, [(0.25, -0.4, 1.0, 0.4, 0.11)])
     m = omap(below_frame=0.4)
     m.integrate(view_of(stool, spec, here), here)
-    pres = m.presumed()
-    assert np.array_equal(pres, m.presumed(PRESUMED_BELOW_FRAME)) and not m.presumed(PRESUMED_NEAR).any()
+    pres = m.presumed
     assert pres.any()
     xs = [m.to_world(i, j)[0] for i, j in np.argwhere(pres)]
-    r_min = m.config.inflation_radius + 2 * m.config.resolution
+    r_min = m.config.inflation_radius + m.config.resolution
     assert min(xs) >= r_min - m.config.resolution and max(xs) <= 0.8
     i, j = m.to_cell(0.5, 0.0)
     assert pres[i, j] and m.state[i, j] == UNKNOWN
     assert m.inflated_unknown_edge(0.0)[m.to_cell(0.3, 0.0)]  # the robot centre is kept off it
     assert not m.inflated[m.to_cell(0.3, 0.0)]
-    assert not pres[m.to_cell(0.0, 0.0)] and not m.inflated_unknown_edge(0.0)[m.to_cell(0.0, 0.0)]  # its own place
+    assert not pres[m.to_cell(0.0, 0.0)]  # its own place stays plannable
     # the same top, seen from 0.8 m back: the cells are observed, nothing is presumed any more
     back = Pose2D(-0.8, 0.0, 0.0)
     m.integrate(view_of(stool, spec, back), back)
-    assert not m.presumed()[i, j] and m.state[i, j] == OCCUPIED
+    assert not m.presumed[i, j] and m.state[i, j] == OCCUPIED
     # a wall face in the lowest row is not continued towards the robot
     wall = Scene((-5.0, -5.0, 0.7, 5.0), [])
     w = omap(below_frame=0.4)
     w.integrate(view_of(wall, spec, here), here)
-    assert not w.presumed().any()
+    assert not w.presumed.any()
     off = omap()
     off.integrate(view_of(stool, spec, here), here)
-    assert not off.presumed().any()
-
-
-def test_cells_on_a_ray_clamped_at_min_depth_are_presumed_with_presume_near():
-    """A cabinet 0.3 m ahead, nearer than min_depth (0.5 m): its readings are clamped and
-    marked at min_depth, 0.2 m too far out. With presume_near the cells along those rays up to
-    the mark are presumed occupied (planning only; the state stays unknown), beyond the
-    robot's own inflated place; without it nothing is presumed."""
-    cabinet = Scene(None, [(0.3, -0.3, 0.6, 0.3, 1.2)])
-    here = Pose2D(0.0, 0.0, 0.0)
-    on, off = omap(presume_near=True), omap()
-    for m in (on, off):
-        m.integrate(view_of(cabinet, SMALL, here), here)
-    assert not off.presumed().any()
-    assert np.array_equal(on.presumed(), on.presumed(PRESUMED_NEAR)) and not on.presumed(PRESUMED_BELOW_FRAME).any()
-    assert np.array_equal(on.inflated_unknown_edge(0.0, presumed=0), on.inflated)
-    cells = np.argwhere(on.presumed())
-    assert len(cells)
-    xs = np.array([on.to_world(i, j)[0] for i, j in cells])
-    first_mark = _first_occupied_x(on, 0.0, 0.0)
-    assert first_mark > 0.4  # mapped too far out: the clamp
-    assert xs.min() < first_mark and np.all(on.state[on.presumed()] == UNKNOWN)
-    r_min = on.config.inflation_radius + 2 * on.config.resolution
-    assert np.all(np.hypot(*np.array([on.to_world(i, j) for i, j in cells]).T) >= r_min - on.config.resolution)
-    assert not on.inflated_unknown_edge(0.0)[on.to_cell(0.0, 0.0)]  # its own place stays plannable
-    # the robot's centre is kept off the presumed cells, nearer the true face
-    x_ok = max(x for x in np.arange(0.0, 0.5, 0.01) if not on.inflated_unknown_edge(0.0)[on.to_cell(x, 0.0)])
-    x_ok_off = max(x for x in np.arange(0.0, 0.5, 0.01) if not off.inflated_unknown_edge(0.0)[off.to_cell(x, 0.0)])
-    assert x_ok < x_ok_off
+    assert not off.presumed.any()

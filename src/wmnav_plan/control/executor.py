@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wmnav_plan.grid import densify, polyline_length
-from wmnav_plan.perception.occupancy import PRESUMED_BELOW_FRAME, PRESUMED_NEAR, OccupancyMap
+from wmnav_plan.perception.occupancy import OccupancyMap
 from wmnav_plan.planning.gridmap import GridMap
 from wmnav_plan.planning.ompl_planner import OMPLPlanner, PlannerConfig
 from wmnav_plan.planning.trajopt import TrajectoryOptimizer, TrajOptConfig, path_from, time_parametrize
@@ -155,22 +155,13 @@ class OptimisingExecutor:
         self.mpc = MPCController(cfg.mpc)
         self._backend_fallback_reported = False
         self.plan_grids: list[GridMap] = []
-        self._presume = _PRESUME_LEVELS[0]  # the kinds of presumed cells planned round (see grid)
 
     # ------------------------------------------------------------------ public
-    def grid(self, extra: tuple[float, float] | None = None, *more: tuple[float, float],
-             presumed: int | None = None) -> GridMap:
-        """The planning grid from the occupancy map (inflated obstacles; unknown per config;
-        the cells the map presumes occupied, of the kinds `presumed`, default those this
-        execution plans round), padded to contain `extra` (and any `more` points; world metres)
-        where they lie outside.
-
-        Presumed cells are a soft constraint: where they leave no path (a robot in a narrow gap
-        beside a low stool, its near readings clamped at min_depth), planning drops them, the
-        near ones first (`_PRESUME_LEVELS`), and counts a "presumption" fallback."""
+    def grid(self, extra: tuple[float, float] | None = None, *more: tuple[float, float]) -> GridMap:
+        """The planning grid from the occupancy map (inflated obstacles; unknown per config),
+        padded to contain `extra` (and any `more` points; world metres) where they lie outside."""
         occ = self.occupancy
-        blocked = occ.inflated_unknown_edge(self.config.plan_unknown_edge if self.config.unknown_is_free else 0.0,
-                                            self._presume if presumed is None else presumed)
+        blocked = occ.inflated_unknown_edge(self.config.plan_unknown_edge if self.config.unknown_is_free else 0.0)
         if not self.config.unknown_is_free:
             blocked |= occ.state < 0
         origin = occ.origin
@@ -187,23 +178,8 @@ class OptimisingExecutor:
         if len(pts) == 0 or self.occupancy.state.size == 0:
             return np.ones(len(pts), dtype=bool)
         p = self.driver.pose
-        ok = np.zeros(len(pts), dtype=bool)
-        for kinds in self._presume_levels():
-            ok = self.planner.reachable(self.grid(tuple(pts.min(axis=0)), tuple(pts.max(axis=0)), presumed=kinds),
-                                        (p.x, p.y), pts)
-            if ok.any():
-                break
-        return ok
-
-    def _presume_levels(self) -> tuple[int, ...]:
-        """The kinds of presumed cells to plan round, in the order tried (see `grid`): only the
-        levels that drop a kind the map has."""
-        occ = self.occupancy
-        levels = [_PRESUME_LEVELS[0]]
-        for kinds in _PRESUME_LEVELS[1:]:
-            if occ.presumed(levels[-1] & ~kinds).any():
-                levels.append(kinds)
-        return tuple(levels)
+        grid = self.grid(tuple(pts.min(axis=0)), tuple(pts.max(axis=0)))
+        return self.planner.reachable(grid, (p.x, p.y), pts)
 
     def execute(self, action: PolarAction) -> ExecutionReport:
         t_wall = time.perf_counter()
@@ -212,7 +188,6 @@ class OptimisingExecutor:
         rep = ExecutionReport(self.name, action, goal)
         mpc_fallbacks0 = self.mpc.fallbacks
         self.plan_grids: list[GridMap] = []  # the grid of each (re)plan of this execution, for analysis
-        self._presume = _PRESUME_LEVELS[0]
         for attempt in range(cfg.max_replans + 1):
             rep.replans = attempt
             outcome = self._plan_and_track(goal, rep)
@@ -300,18 +275,10 @@ class OptimisingExecutor:
     def _plan_and_track(self, goal: tuple[float, float], rep: ExecutionReport) -> str:
         d, cfg = self.driver, self.config
         p = d.pose
-        # within one execution the presumptions only ever drop: start from the current kinds
-        levels = [self._presume] + [k for k in self._presume_levels() if k != self._presume and not k & ~self._presume]
-        for kinds in levels:
-            if kinds != self._presume:
-                self._presume = kinds
-                rep.count_fallback("presumption")
-            grid = self.grid(extra=goal)
-            plan = self.planner.plan(grid, (p.x, p.y), goal)
-            rep.ompl_ms.append(plan.solve_ms)
-            self.plan_grids.append(grid)
-            if plan.success:
-                break
+        grid = self.grid(extra=goal)
+        plan = self.planner.plan(grid, (p.x, p.y), goal)
+        rep.ompl_ms.append(plan.solve_ms)
+        self.plan_grids.append(grid)
         if not plan.success:
             rep.detail += f" plan: {plan.status} {plan.detail};"
             return "start_blocked" if plan.status == "start_invalid" else "no_path"
@@ -455,10 +422,6 @@ class OptimisingExecutor:
         p = self.driver.pose
         pts = pts[np.hypot(pts[:, 0] - p.x, pts[:, 1] - p.y) > 0.2]
         return bool(len(pts)) and not bool(np.all(self.grid(*extra).points_valid(pts)))
-
-
-_PRESUME_LEVELS = (PRESUMED_BELOW_FRAME | PRESUMED_NEAR, PRESUMED_BELOW_FRAME, 0)
-"""The kinds of presumed map cells planned round, in the order tried (`OptimisingExecutor.grid`)."""
 
 
 def _plain_reference(path: np.ndarray, x0: np.ndarray, tcfg: TrajOptConfig, grid: GridMap) -> TimedReference:

@@ -47,11 +47,6 @@ log = logging.getLogger(__name__)
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 
-PRESUMED_BELOW_FRAME, PRESUMED_NEAR = 1, 2
-"""Bits of the kinds of presumption (`OccupancyMap.presumed`): an obstacle top cut by a view's
-lower edge (`OccupancyConfig.below_frame`); a ray clamped at min_depth
-(`OccupancyConfig.presume_near`)."""
-
 
 @dataclass(frozen=True)
 class OccupancyConfig:
@@ -114,11 +109,6 @@ class OccupancyConfig:
     the floor about 0.86 m out (0.88 m height, 14 deg pitch, 62 deg vertical FoV); a low object
     whose top that row sees (a 0.11 m footstool 0.3 m beside the start) reaches on into the
     blind disc, where no view ever maps it before the robot drives past."""
-    presume_near: bool = False
-    """With mark_near: a reading clamped at min_depth says only that the surface is no farther
-    than that, so the cells along its ray up to that point are presumed occupied too, for
-    planning only (see `presumed`). A chair 0.23 m beside the start, clamped at 0.5 m and so
-    mapped 0.2 m too far out, was touched by the first move."""
     clear_footprint: bool = True
     """Mark the cells under the robot (robot_radius) free at every view."""
     explored_range: float = 1.7
@@ -209,7 +199,7 @@ class OccupancyMap(Gridded):
         self._zmin = np.zeros((0, 0), np.float32)  # lowest obstacle point per cell, inf = none
         self._ztop = np.zeros((0, 0), np.float32)  # highest obstacle point per cell, -inf = none
         self._observed, self._explored, self._inflated_arr = (np.zeros((0, 0), bool) for _ in range(3))
-        self._presumed = np.zeros((0, 0), np.uint8)  # bits PRESUMED_*, see `presumed`
+        self._presumed = np.zeros((0, 0), bool)  # see `presumed`
         self._stale = False  # the state and inflated layers lag the log-odds (see _state)
         # Inflated iff a cell centre is within radius + half a cell of an occupied centre,
         # i.e. the same test as NavGrid's "navigable" (distance to the cell edge > radius).
@@ -260,14 +250,13 @@ class OccupancyMap(Gridded):
         centre, i.e. NavGrid's "not navigable" test (live array)."""
         return self._inflated
 
-    def presumed(self, kinds: int = PRESUMED_BELOW_FRAME | PRESUMED_NEAR) -> np.ndarray:
-        """bool (H, W): cells still unknown that are presumed occupied, of the `kinds` (bits
-        PRESUMED_*): an obstacle cut by a view's lower edge is presumed to reach them
-        (`OccupancyConfig.below_frame`), or they lie on a ray clamped at min_depth
-        (`OccupancyConfig.presume_near`). Planning may treat them as occupied
+    @property
+    def presumed(self) -> np.ndarray:
+        """bool (H, W): cells still unknown that an obstacle cut by a view's lower edge is
+        presumed to reach (`OccupancyConfig.below_frame`); planning treats them as occupied
         (`inflated_unknown_edge`), while the state layer keeps them unknown. A view that sees a
         cell ends its presumption."""
-        return ((self._presumed & kinds) > 0) & ~self._observed
+        return self._presumed & ~self._observed
 
     @property
     def explored(self) -> np.ndarray:
@@ -393,15 +382,15 @@ class OccupancyMap(Gridded):
         self._stale = True
         return len(cells)
 
-    def inflated_unknown_edge(self, edge: float, presumed: int = PRESUMED_BELOW_FRAME | PRESUMED_NEAR) -> np.ndarray:
+    def inflated_unknown_edge(self, edge: float) -> np.ndarray:
         """bool (H, W): `inflated`, plus every cell within the inflation radius (the same
         kernel) of an unknown cell lying within `edge` metres of an occupied one (a wall or a
-        door frame seen only in part continues into the unknown cells beside it) or presumed
-        occupied, of the kinds `presumed` (bits PRESUMED_*; see `presumed`). edge <= 0 and
-        nothing presumed: a copy of `inflated`."""
+        door frame seen only in part continues into the unknown cells beside it) or `presumed`
+        (an obstacle cut by a view's lower edge continues under it). edge <= 0 and nothing
+        presumed: a copy of `inflated`."""
         if self._state.size == 0:
             return self._inflated.copy()
-        rim = self.presumed(presumed)
+        rim = self.presumed
         if edge > 0:
             occ = (self._state == OCCUPIED).astype(np.uint8)
             near = cv2.dilate(occ, _disc_kernel(edge / self.resolution), borderType=cv2.BORDER_CONSTANT, borderValue=0)
@@ -454,7 +443,7 @@ class OccupancyMap(Gridded):
         self._logodds, self._zmin = grown(self._logodds, 0.0), grown(self._zmin, np.inf)
         self._ztop = grown(self._ztop, -np.inf)
         self._observed, self._explored = grown(self._observed, False), grown(self._explored, False)
-        self._presumed = grown(self._presumed, 0)
+        self._presumed = grown(self._presumed, False)
         self._stale = True  # the state and inflated layers are derived again at the next read
 
     # -- integration ----------------------------------------------------------------------
@@ -488,9 +477,6 @@ class OccupancyMap(Gridded):
         occ = self._obstacle_cells(obst_pts)
         free = self._carve(dx, dy, z, r, obstacle, cam, pts.v[ok] // st, pts.u[ok] // st, grid, zmin_eff)
         free &= ~occ
-        if cfg.presume_near:
-            near = obstacle & pts.near[ok]
-            self._mark_presumed(dx[near], dy[near], r[near], np.zeros(int(near.sum())), cam, PRESUMED_NEAR)
         if cfg.below_frame > 0:
             self._presume_below_frame(dx, dy, z, r, obstacle, pts.v[ok] // st, pts.u[ok] // st, grid,
                                       max(1, round(view.spec.fx * math.radians(3.0) / st)), cam)
@@ -611,7 +597,7 @@ class OccupancyMap(Gridded):
                              up: int, cam: np.ndarray) -> None:
         """Mark `presumed` the cells from each obstacle point of the lowest pixel row on a
         horizontal surface (a top) back towards the camera over below_frame metres, no nearer to
-        it than the inflation radius + two cells (the robot's own place stays plannable).
+        it than the inflation radius + one cell (the robot's own place stays plannable).
 
         A top: the point `up` rows higher in the same column (about 3 deg) lies at the same
         height (within 3 cm) and farther out (by 3 cm or more). A vertical face (a wall, a
@@ -621,6 +607,7 @@ class OccupancyMap(Gridded):
         bottom = obstacle & (row == bottom_row)
         if not np.any(bottom) or bottom_row - up < 0:
             return
+        cfg, res = self.config, self.config.resolution
         zg, rg = np.full(grid, np.nan), np.full(grid, np.nan)
         zg[row, col], rg[row, col] = z, r
         c = col[bottom]
@@ -630,28 +617,19 @@ class OccupancyMap(Gridded):
         if not np.any(top):
             return
         bottom[np.flatnonzero(bottom)[~top]] = False
-        self._mark_presumed(dx[bottom], dy[bottom], r[bottom], r[bottom] - self.config.below_frame, cam,
-                            PRESUMED_BELOW_FRAME)
-
-    def _mark_presumed(self, dx: np.ndarray, dy: np.ndarray, r: np.ndarray, r_from: np.ndarray,
-                       cam: np.ndarray, kind: int) -> None:
-        """Mark presumed (of `kind`) the cells along each ray (dx, dy) from r_from to its point at r
-        (horizontal metres from the camera), no nearer to the camera than the inflation radius
-        + two cells (the robot's own place stays plannable: a point is up to half a
-        cell diagonal from its cell's centre)."""
-        res = self.config.resolution
-        lo = np.maximum(r_from, self.config.inflation_radius + 2 * res)
+        r, ux, uy = r[bottom], dx[bottom] / r[bottom], dy[bottom] / r[bottom]
+        lo = np.maximum(r - cfg.below_frame, cfg.inflation_radius + res)
         span = r - lo
         m = span > 0
         if not np.any(m):
             return
-        lo, span, ux, uy = lo[m], span[m], dx[m] / r[m], dy[m] / r[m]
+        lo, span, ux, uy = lo[m], span[m], ux[m], uy[m]
         n = np.ceil(span / (0.5 * res)).astype(np.int64) + 1
         idx = np.repeat(np.arange(len(n)), n)
         k = np.arange(len(idx)) - np.repeat(np.cumsum(n) - n, n)
         s = lo[idx] + span[idx] * (k / (n[idx] - 1))
         flat = self._flat(float(cam[0]) + ux[idx] * s, float(cam[1]) + uy[idx] * s)
-        self._presumed.reshape(-1)[flat] |= np.uint8(kind)
+        self._presumed.reshape(-1)[flat] = True
 
     def _update_explored(self, dx, dy, r, obstacle, seen, cx, cy, heading, hfov_deg) -> None:
         cfg, res, n, hfov = self.config, self.config.resolution, self.config.explored_rays, math.radians(hfov_deg)
