@@ -529,7 +529,7 @@ def test_a_low_top_cut_by_the_lower_image_edge_is_presumed_to_reach_on_towards_t
     """A 0.11 m footstool top from 0.25 m to 1.0 m ahead: the lowest image row sees it only
     from ~0.75 m on. With below_frame its top is presumed to reach on under the frame (for
     planning only: the state stays unknown); a wall whose face the lowest row sees is not
-    continued; a later view that sees the cells ends the presumption; off by default."""
+    continued; a later view that sees the cells ends the presumption; 0 turns it off."""
     spec = CameraSpec(width=320, height=240)
     here = Pose2D(0.0, 0.0, 0.0)
     stool = Scene(None, [(0.25, -0.4, 1.0, 0.4, 0.11)])
@@ -554,6 +554,6 @@ def test_a_low_top_cut_by_the_lower_image_edge_is_presumed_to_reach_on_towards_t
     w = omap(below_frame=0.4)
     w.integrate(view_of(wall, spec, here), here)
     assert not w.presumed.any()
-    off = omap()
+    off = omap(below_frame=0.0)
     off.integrate(view_of(stool, spec, here), here)
     assert not off.presumed.any()

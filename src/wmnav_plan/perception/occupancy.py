@@ -103,12 +103,18 @@ class OccupancyConfig:
     0.3 m. The cost: objects behind others (a TV on a stand) are harder to get within the
     stop distance of (on 30 + 30 benchmark episodes, preset f: 4 contacts -> 0, ProcTHOR SPL
     0.48 -> 0.54, generated SR / SPL 1.00 / 0.54 -> 0.90 / 0.42; bench/results/f_variants_20261222)."""
-    below_frame: float = 0.0
+    below_frame: float = 0.4
     """How far an obstacle cut by a view's lower edge is presumed to continue towards the
     camera, metres, for planning only (0 = off; see `presumed`). The lowest image row meets
     the floor about 0.86 m out (0.88 m height, 14 deg pitch, 62 deg vertical FoV); a low object
-    whose top that row sees (a 0.11 m footstool 0.3 m beside the start) reaches on into the
-    blind disc, where no view ever maps it before the robot drives past."""
+    whose top that row sees (a 0.11 m footstool 0.27 m beside the start) reaches on into the
+    blind disc, where no view ever maps it before the robot drives past: the first move of
+    ProcTHOR episode 13 (h0014) brushed it, the one contact of preset f on all 113 benchmark
+    episodes. With 0.4 m: 0 contacts in 113 (against 1), SR / SPL 0.868 / 0.540 and 0.933 /
+    0.551 on ProcTHOR / generated (against 0.868 / 0.548 and 0.933 / 0.550), false-positive
+    stops 1 + 0 (against 1 + 1); bench/results/f_bf04_all. A clamped near reading (a chair
+    0.23 m away, seen at min_depth) continued the same way to the robot boxed it in beside
+    the footstool: tried and dropped."""
     clear_footprint: bool = True
     """Mark the cells under the robot (robot_radius) free at every view."""
     explored_range: float = 1.7
