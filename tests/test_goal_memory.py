@@ -92,6 +92,27 @@ def test_approach_ended_counts_a_failure_only_without_progress():
     assert c.failed_approaches == 0
 
 
+def test_an_approach_ending_in_the_success_region_of_a_target_seen_twice_is_left_to_the_look():
+    """No progress, but the robot now stands inside the success region (0.7 m off, in sight,
+    seen from close): with the map, a target seen twice is not failed (the look from there
+    decides); one seen once is (its point may be far off), and so is any without the map."""
+    occ = OccupancyMap.from_layout(np.zeros((200, 200), np.int8), (-2.0, -7.0))
+    end = Pose2D(3.0, 1.3, 0.0)
+    for sightings, with_map, failed in ((2, True, 0), (1, True, 1), (2, False, 1)):
+        mem = GoalMemory()
+        for _ in range(sightings):
+            c = mem.add((3.0, 2.0), 0, seen_from=(3.0, 1.0))
+        assert in_success_region(mem, end, occ)
+        mem.approach_ended(c.id, 0.8, end, occ if with_map else None)
+        assert c.failed_approaches == failed, (sightings, with_map)
+    far = Pose2D(3.0, 0.9, 0.0)  # 1.1 m off: outside, a failure as before
+    mem = GoalMemory()
+    for _ in range(2):
+        c = mem.add((3.0, 2.0), 0, seen_from=(3.0, 1.0))
+    mem.approach_ended(c.id, 1.2, far, occ)
+    assert c.failed_approaches == 1
+
+
 # -- views, approach, facing -----------------------------------------------------------------
 @pytest.mark.parametrize("r, bearing_deg, inside", [
     (3.0, 0, True), (3.0, 35, True), (3.0, -35, True), (3.0, 45, False), (3.0, -45, False),

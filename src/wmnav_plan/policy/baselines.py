@@ -109,7 +109,7 @@ class _Base:
     def _end_approach(self, pose) -> None:
         """Book the last move's approach (GoalMemory.approach_ended)."""
         if self.approaching is not None:
-            self.goals.approach_ended(*self.approaching, pose)
+            self.goals.approach_ended(*self.approaching, pose, self.stack.occupancy)
         self.approaching = None
 
     def _approach_target(self, rec: StepRecord, pose) -> PolarAction | None:

@@ -220,12 +220,24 @@ class GoalMemory:
         way is probably the one out of reach."""
         return any(in_view(p, pose, bearing, half_fov, max_range) for p in self.given_up)
 
-    def approach_ended(self, cluster_id: int | None, start_distance: float, pose: Pose2D) -> None:
+    def approach_ended(self, cluster_id: int | None, start_distance: float, pose: Pose2D,
+                       occupancy=None) -> None:
         """Judge the approach to `cluster_id` that started `start_distance` from it and ended
         at `pose`: failed when not min_progress closer (a look from inside the success region
-        stops before the failures add up)."""
+        stops before the failures add up).
+
+        With the `occupancy` map: an approach that ended inside the success region of the
+        target (`in_success_region`), seen more than once, is not judged by its progress but
+        left to the look from there (the agent stops, or counts the failure when the goal is
+        not found). A move of 0.16 m to a TV on a wall, from 0.85 to 0.69 m of it, was the
+        second "failure" and dropped the target the robot then stood by (ProcTHOR episode 31,
+        4 sightings). One sighting from 2 m may be 0.8 m off (ProcTHOR 41): there the rule
+        stands, as a stop would be a false positive."""
         c = next((c for c in self.clusters if c.id == cluster_id), None)
         if c is None:
+            return
+        if (occupancy is not None and c is self.target and len(c.points) >= 2
+                and in_success_region(self, pose, occupancy)):
             return
         d = math.hypot(c.point[0] - pose.x, c.point[1] - pose.y)
         if d > start_distance - self.config.min_progress:

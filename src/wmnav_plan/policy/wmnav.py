@@ -296,7 +296,7 @@ class WMNavAgent:
         distance. Returns whether a look was taken."""
         pose = self.stack.pose
         if self.approaching is not None:
-            self.goals.approach_ended(*self.approaching, pose)
+            self.goals.approach_ended(*self.approaching, pose, self.stack.occupancy)
         self.approaching = None
         target = self.goals.target
         if target is None:
