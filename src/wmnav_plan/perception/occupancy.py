@@ -174,6 +174,15 @@ class OccupancySnapshot:
     """float32 (H, W) occupancy log-odds."""
 
 
+def _stretch_samples(lo: np.ndarray, span: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Samples along stretches [lo, lo + span] of rays (span > 0), both ends included, at most
+    `spacing` apart: (ray index, distance along the ray) per sample."""
+    n = np.ceil(span / spacing).astype(np.int64) + 1
+    idx = np.repeat(np.arange(len(n)), n)
+    k = np.arange(len(idx)) - np.repeat(np.cumsum(n) - n, n)
+    return idx, lo[idx] + span[idx] * (k / (n[idx] - 1))
+
+
 def _disc_kernel(radius_cells: float) -> np.ndarray:
     """uint8 square kernel with ones on the cells of _disc_offsets(radius_cells), for cv2."""
     di, dj = _disc_offsets(radius_cells)
@@ -588,10 +597,7 @@ class OccupancyMap(Gridded):
         if not np.any(m):
             return np.zeros(self.shape, bool)
         lo, span, ux, uy, t = lo[m], hi[m] - lo[m], dx[m] / r[m], dy[m] / r[m], t[m]
-        n = np.ceil(span / (0.5 * res)).astype(np.int64) + 1
-        idx = np.repeat(np.arange(len(n)), n)
-        k = np.arange(len(idx)) - np.repeat(np.cumsum(n) - n, n)
-        s = lo[idx] + span[idx] * (k / (n[idx] - 1))
+        idx, s = _stretch_samples(lo, span, 0.5 * res)
         flat, inb = self._flat(x0 + ux[idx] * s, y0 + uy[idx] * s, with_mask=True)
         height = (h0 + t[idx] * s)[inb]
         out = np.zeros(self._logodds.size, bool)
@@ -630,10 +636,7 @@ class OccupancyMap(Gridded):
         if not np.any(m):
             return
         lo, span, ux, uy = lo[m], span[m], ux[m], uy[m]
-        n = np.ceil(span / (0.5 * res)).astype(np.int64) + 1
-        idx = np.repeat(np.arange(len(n)), n)
-        k = np.arange(len(idx)) - np.repeat(np.cumsum(n) - n, n)
-        s = lo[idx] + span[idx] * (k / (n[idx] - 1))
+        idx, s = _stretch_samples(lo, span, 0.5 * res)
         flat = self._flat(float(cam[0]) + ux[idx] * s, float(cam[1]) + uy[idx] * s)
         self._presumed.reshape(-1)[flat] = True
 
