@@ -64,8 +64,8 @@ def test_the_summary_lists_every_cluster():
     mem.add((3.0, 2.0), 0)
     mem.add((3.2, 2.0), 1)
     mem.add((-1.0, 4.0), 2)
-    assert mem.summary() == [{"id": 0, "point": [pytest.approx(3.1), pytest.approx(2.0)], "sightings": 2},
-                             {"id": 1, "point": [-1.0, 4.0], "sightings": 1}]
+    assert mem.summary() == [{"id": 0, "point": [pytest.approx(3.1), pytest.approx(2.0)], "sightings": 2, "spans": []},
+                             {"id": 1, "point": [-1.0, 4.0], "sightings": 1, "spans": []}]
 
 
 def test_given_up_places_are_judged_by_distance_in_both_axes():
@@ -399,3 +399,88 @@ def test_reachable_end_without_a_target_a_map_or_the_robot_on_it_is_none():
     touching = Pose2D(*_at(0.76, 0.0), 0.0)  # on an inflated cell by the block: its own cell counts as free
     assert occ.inflated[occ.to_cell(touching.x, touching.y)]
     assert reachable_end(mem, touching, occ, _at(1.45, 0.0)) is not None
+
+
+def test_a_span_brings_the_object_within_stop_distance_from_beside_its_end():
+    """A TV 1.4 m wide high on a wall (x = 0), located at its middle (y = 0); the robot beside its
+    end at (0.45, 0.9): 1.0 m from the located point (outside the stop distance), 0.47 m
+    from the TV's end. With the sighting's span the object's nearest part is its end, so the
+    robot is inside the success region; without it, not. Off the origin, on an empty map."""
+    from wmnav_plan.policy.goal_memory import nearest_part
+
+    occ = OccupancyMap.from_layout(np.zeros((120, 120), np.int8), _at(-3.0, -3.0))
+    robot = Pose2D(*_at(0.45, 0.9), 2.0)
+    plain, spanned = GoalMemory(), GoalMemory()
+    plain.add(_at(0.0, 0.0), 0, seen_from=_at(1.2, 0.0))
+    spanned.add(_at(0.0, 0.0), 0, seen_from=_at(1.2, 0.0), span=(_at(0.0, -0.7), _at(0.0, 0.7)), blind_range=1.0)
+    low = GoalMemory()  # an object not above the camera's view: its span is not kept
+    low.add(_at(0.0, 0.0), 0, seen_from=_at(1.2, 0.0), span=(_at(0.0, -0.7), _at(0.0, 0.7)))
+    assert low.target.spans == [] and not in_success_region(low, robot, occ)
+    assert not in_success_region(plain, robot, occ)
+    assert in_success_region(spanned, robot, occ)
+    qx, qy = nearest_part(spanned.target, robot.x, robot.y)
+    assert (float(qx), float(qy)) == pytest.approx(_at(0.0, 0.7))
+    # the span is one object's width: from 1.0 m beyond its end the robot is outside again
+    assert not in_success_region(spanned, Pose2D(*_at(0.0, 1.75), 0.0), occ)
+    assert spanned.summary()[0]["spans"] == [[list(_at(0.0, -0.7)), list(_at(0.0, 0.7))]]
+
+
+def test_nearest_part_of_many_points_is_the_point_or_the_nearest_span_point():
+    from wmnav_plan.policy.goal_memory import nearest_part
+
+    mem = GoalMemory()
+    mem.add((5.0, 5.0), 0, seen_from=(5.0, 3.0), span=((4.0, 5.0), (6.0, 5.0)), blind_range=1.2)
+    mem.add((5.1, 5.3), 1, seen_from=(5.0, 3.0))  # no span: the cluster keeps the first one
+    xs, ys = np.array([3.0, 5.0, 7.5, 5.05]), np.array([5.0, 3.0, 6.0, 5.5])
+    qx, qy = nearest_part(mem.target, xs, ys)
+    cx, cy = mem.target.point
+    assert qx.tolist() == pytest.approx([4.0, 5.0, 6.0, cx]) and qy.tolist() == pytest.approx([5.0, 5.0, 5.0, cy])
+
+
+def test_surface_span_takes_the_object_above_the_floor_along_its_main_axis():
+    from wmnav_plan.policy.detect import SPAN_MAX, surface_span
+
+    rng = np.random.default_rng(3)
+    y = rng.uniform(2.0, 3.4, 400)  # a TV 1.4 m wide along y at x = 7.0, 1.2-1.8 m up
+    tv = np.column_stack([7.0 + rng.normal(0, 0.01, 400), y, rng.uniform(1.2, 1.8, 400)])
+    floor = np.column_stack([rng.uniform(5.5, 7.0, 300), rng.uniform(2.0, 3.4, 300), np.zeros(300)])
+    a, b = sorted(surface_span(np.vstack([tv, floor])), key=lambda q: q[1])
+    assert a[0] == pytest.approx(7.0, abs=0.03) and b[0] == pytest.approx(7.0, abs=0.03)
+    assert a[1] == pytest.approx(2.14, abs=0.06) and b[1] == pytest.approx(3.26, abs=0.06)  # 10th / 90th percentile
+    assert surface_span(floor) is None  # nothing above the floor
+    long = np.column_stack([np.linspace(0, 2 * SPAN_MAX, 50), np.zeros(50), np.ones(50)])
+    assert surface_span(long) is None  # longer than one object
+    assert surface_span(np.zeros((0, 3))) is None
+
+
+def test_a_goal_given_up_is_taken_up_again_once_when_seen_from_another_side():
+    """Given up after two approaches that ended beside (0.5, 0) and (0.6, 0.3): a sighting
+    from 1.0 m of those places is still ignored, one from 2.5 m away (another side) takes it
+    up again, and after two more failures it stays given up (max_regains 1), whatever side
+    it is seen from. Without the places of the failed approaches it is never taken up."""
+    mem = GoalMemory()
+    c = mem.add((0.0, 1.0), 0, seen_from=(0.0, 3.0))
+    assert not mem.approach_failed(c, (0.5, 0.0)) and mem.approach_failed(c, (0.6, 0.3))
+    assert mem.is_given_up((0.0, 1.0)) and mem.clusters == []
+    assert mem.add((0.1, 1.0), 1, seen_from=(1.2, 0.6)) is None  # 0.67 m from (0.6, 0.3)
+    again = mem.add((0.1, 1.1), 2, seen_from=(-2.0, 2.5))
+    assert again is not None and mem.target is again and mem.regained == 1 and not mem.is_given_up((0.0, 1.0))
+    assert not mem.approach_failed(again, (-1.0, 2.0)) and mem.approach_failed(again, (-1.1, 2.0))
+    assert mem.add((0.1, 1.0), 3, seen_from=(3.0, -1.0)) is None and mem.regained == 1
+    bare = GoalMemory()
+    d = bare.add((0.0, 1.0), 0, seen_from=(0.0, 3.0))
+    bare.approach_failed(d)
+    bare.approach_failed(d)
+    assert bare.add((0.0, 1.0), 1, seen_from=(-3.0, 1.0)) is None
+    off = GoalMemory(GoalMemoryConfig(max_regains=0))
+    e = off.add((0.0, 1.0), 0, seen_from=(0.0, 3.0))
+    off.approach_failed(e, (0.5, 0.0))
+    off.approach_failed(e, (0.5, 0.0))
+    assert off.add((0.0, 1.0), 1, seen_from=(-3.0, 1.0)) is None
+
+
+def test_approach_ended_records_where_a_failed_approach_ended():
+    mem = GoalMemory()
+    c = mem.add((3.0, 0.0), 0, seen_from=(0.0, 0.0))
+    mem.approach_ended(c.id, 3.0, Pose2D(0.1, 0.0, 0.0))
+    assert c.failed_approaches == 1 and c.failed_at == [(0.1, 0.0)]

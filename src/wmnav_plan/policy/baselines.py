@@ -136,7 +136,8 @@ class _Base:
             self.goals.reject_in_view(pose, view.yaw_offset, 0.5 * math.radians(view.spec.hfov_deg),
                                       view.spec.max_depth + self.goal_config.merge_radius)
         elif look.point is not None:
-            self.goals.add(look.point, self.k, seen_from=(pose.x, pose.y), blind_range=sighting_blind_range(rec, view))
+            self.goals.add(look.point, self.k, seen_from=(pose.x, pose.y), blind_range=sighting_blind_range(rec, view),
+                           span=look.span)
 
     def _vlm_detect(self, rec: StepRecord, pano, pose, facing: int | None) -> None:
         """PredictVLM on the mosaic; GoalVLM on the view facing a near target (`facing`), else

@@ -116,6 +116,10 @@ class BoxFix:
     nan with `far`)."""
     far: bool = False
     """The box is mostly beyond the depth limit: its bearing is known, its range is not."""
+    span: tuple[tuple[float, float], tuple[float, float]] | None = None
+    """The object's visible width on the floor plane: the two ends (world x, y) of its
+    surface points above the floor along their main horizontal axis (`surface_span`), or
+    None (too few points, or a span too long to be one object)."""
 
 
 def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], scale: int,
@@ -146,7 +150,40 @@ def box_point(view: CameraView, pose: Pose2D, box: tuple[int, int, int, int], sc
     band = goal_band(rng, pts.v[inside], v0, v1)
     xyz, rng = xyz[band], rng[band]
     p = np.median(xyz[rng <= np.percentile(rng, BOX_NEAR_PERCENTILE), :2], axis=0)
-    return BoxFix((float(p[0]), float(p[1])), float(np.percentile(xyz[:, 2], BOX_LOW_PERCENTILE)))
+    return BoxFix((float(p[0]), float(p[1])), float(np.percentile(xyz[:, 2], BOX_LOW_PERCENTILE)),
+                  span=surface_span(xyz))
+
+
+SPAN_PERCENTILE = 10.0
+"""A box's span runs from this percentile to 100 minus it of its points along their main
+horizontal axis (a stray point at the box's edge does not stretch it)."""
+SPAN_MIN_HEIGHT = 0.1
+"""Only points at least this high count for the span (the floor before a chair, in its box,
+is not the chair), metres."""
+SPAN_MAX = 2.5
+"""A longer span is not taken as one object's width (a bed is ~2 m long), metres."""
+
+
+def surface_span(xyz: np.ndarray, min_points: int = 8) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """The horizontal extent of the goal's surface points `xyz` (N, 3 world; the box's range
+    band): the ends of the SPAN_PERCENTILE..(100 - SPAN_PERCENTILE) stretch of the points
+    above SPAN_MIN_HEIGHT along their main horizontal axis, or None with fewer than
+    `min_points` such points or a stretch longer than SPAN_MAX. A box points at one object,
+    and an object is wider than the one point that locates it: a TV 1.3-1.7 m wide on a wall
+    is within Habitat's success distance from beside its end, 0.9 m from its located middle
+    (ProcTHOR episode 33)."""
+    pts = xyz[xyz[:, 2] >= SPAN_MIN_HEIGHT, :2] if len(xyz) else xyz[:, :2]
+    if len(pts) < min_points:
+        return None
+    mean = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - mean, full_matrices=False)
+    axis = vt[0]
+    t = (pts - mean) @ axis
+    lo, hi = np.percentile(t, [SPAN_PERCENTILE, 100.0 - SPAN_PERCENTILE])
+    if hi - lo > SPAN_MAX:
+        return None
+    a, b = mean + lo * axis, mean + hi * axis
+    return (float(a[0]), float(a[1])), (float(b[0]), float(b[1]))
 
 
 BAND_GAP = 0.2
@@ -211,6 +248,8 @@ class GoalLook:
     present: bool
     """GoalVLM says the goal is in the view: it chose a marker, or (no marker to offer) it
     answered the marker-free look with 1."""
+    span: tuple[tuple[float, float], tuple[float, float]] | None = None
+    """The located object's visible width (BoxFix.span) when the box located it."""
 
     @property
     def rejects(self) -> bool:
@@ -256,7 +295,7 @@ def vlm_locate(vlm, rec, proposer: ActionProposer, view: CameraView, nav, pose: 
     if fix is not None:
         rec.goal_located_by = "box"
         rec.goal_low = fix.low
-        return GoalLook(fix.point, chosen, cands, True)
+        return GoalLook(fix.point, chosen, cands, True, fix.span)
     if chosen is None or (act.box is not None and not _near_box(chosen, act.box, view)):
         return GoalLook(None, chosen, cands, True)  # boxed away from every marker and out of depth range
     rec.goal_located_by = "marker"

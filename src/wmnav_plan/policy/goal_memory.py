@@ -12,8 +12,10 @@ cluster the robot has failed to get close to `max_failed_approaches` times is dr
 later sightings there are ignored (given up: out of reach).
 
 Stop rule: stop only inside the success region - within `success_distance - margin` of the
-target's point (its sightings lie on the object's floor line, so this is the distance to the
-object's footprint) and in line of sight of it on the occupancy map - and only once the
+target's nearest part (`nearest_part`: its point, or the nearest point of the object's
+visible width a box sighting measured - its sightings lie on the object's floor line, so this
+is the distance to the object's footprint) and in line of sight of that part on the occupancy
+map - and only once the
 target has been seen from close by (a sighting within `verify_distance`): a target seen only
 from afar is approached to `standoff` metres, where the camera still sees the floor at its
 base, and looked at again (GoalVLM on the view facing it, or the camera detector), so a
@@ -52,6 +54,13 @@ class GoalMemoryConfig:
     drive)."""
     min_progress: float = 0.25
     """An approach that got at least this much closer to the target is not a failure, metres."""
+    regain_distance: float = 1.5
+    """A goal given up as out of reach is taken up again (once) when seen from at least this
+    far from every place its failed approaches ended: from another side it may be reachable
+    (ProcTHOR 41: a TV approached into the kitchen behind its wall, then seen five times
+    from the bedroom it faces and ignored for 36 steps), metres."""
+    max_regains: int = 1
+    """How often the goal at one place is taken up again after being given up (0: never)."""
     verify_distance: float = 2.0
     """Within this distance of the target, look at it again each step; a sighting from
     within it is "close" (needed to stop), metres."""
@@ -114,6 +123,18 @@ class GoalCluster:
     CameraSpec.out_of_view_below of its lower edge's height), metres; 0 when unknown or low."""
     seen_from: list[tuple[float, float]] = field(default_factory=list)
     """Where the robot stood at each sighting that said so (world x, y), metres."""
+    failed_at: list[tuple[float, float]] = field(default_factory=list)
+    """Where the robot stood when each failed approach ended (those given so), metres."""
+    regains: int = 0
+    """How often the goal at this place was taken up again after being given up."""
+    spans: list[tuple[tuple[float, float], tuple[float, float]]] = field(default_factory=list)
+    """The object's visible width (two world ends, metres) of each sighting that measured it
+    (policy.detect.BoxFix.span), for an object above the camera's view from close by (a
+    sighting with blind_range > 0: a TV on a wall) only. Such an object cannot be seen from
+    beside it, so its near end is known only from afar; an object on the floor is located
+    from close by, where a span adds nothing but the risk of what stands beside it in the box
+    (a bed's span reached the wall beside the window it was seen through, ProcTHOR 20: a
+    false stop outside the bed's room)."""
 
     @property
     def best_range(self) -> float:
@@ -140,14 +161,22 @@ class GoalMemory:
         self.given_up: list[tuple[float, float]] = []
         """Points of clusters given up after max_failed_approaches: sightings within
         merge_radius of one are ignored (the object is there, but out of reach from every
-        side tried; re-adding it would send the robot back to it forever)."""
+        side tried; re-adding it would send the robot back to it forever) - unless seen from
+        another side (`regain_distance`, at most `max_regains` times)."""
+        self._given_up_from: dict[tuple[float, float], tuple[list[tuple[float, float]], int]] = {}
+        """Given-up point -> (where its failed approaches ended, regains so far); a point
+        without an entry is never taken up again."""
+        self.regained = 0
+        """Goals taken up again after being given up, so far."""
 
     def add(self, point: tuple[float, float], step: int, seen_from: tuple[float, float] | None = None,
-            blind_range: float = 0.0) -> GoalCluster | None:
+            blind_range: float = 0.0,
+            span: tuple[tuple[float, float], tuple[float, float]] | None = None) -> GoalCluster | None:
         """Record a sighting (made with the robot at `seen_from`, if given: it sets the
-        sighting's weight; `blind_range`: see GoalCluster); returns the cluster it joined or
-        started, or None for a sighting at a given-up cluster (ignored)."""
+        sighting's weight; `blind_range`, `span`: see GoalCluster); returns the cluster it
+        joined or started, or None for a sighting at a given-up cluster (ignored)."""
         x, y = float(point[0]), float(point[1])
+        regains = self._regain((x, y), seen_from)
         if self.is_given_up((x, y)):
             return None
         rng = math.hypot(x - seen_from[0], y - seen_from[1]) if seen_from is not None else 1.0
@@ -167,7 +196,10 @@ class GoalMemory:
         if seen_from is not None:
             best.seen_from.append((float(seen_from[0]), float(seen_from[1])))
         best.last_step = step
+        best.regains = max(best.regains, regains)
         best.blind_range = max(best.blind_range, float(blind_range))
+        if span is not None and blind_range > 0.0:
+            best.spans.append(((float(span[0][0]), float(span[0][1])), (float(span[1][0]), float(span[1][1]))))
         return best
 
     def look_distance(self, cluster: GoalCluster) -> float:
@@ -194,8 +226,10 @@ class GoalMemory:
         return max(self.clusters, key=lambda c: (c.last_step, len(c.points), -c.id))
 
     def summary(self) -> list[dict]:
-        """Every cluster as plain data for the step record: id, point (x, y), sightings."""
-        return [{"id": c.id, "point": list(c.point), "sightings": len(c.points)} for c in self.clusters]
+        """Every cluster as plain data for the step record: id, point (x, y), sightings, and
+        the spans of its sightings ([[x0, y0], [x1, y1]] each)."""
+        return [{"id": c.id, "point": list(c.point), "sightings": len(c.points),
+                 "spans": [[list(a), list(b)] for a, b in c.spans]} for c in self.clusters]
 
     def drop(self, cluster: GoalCluster) -> None:
         if cluster in self.clusters:
@@ -210,6 +244,29 @@ class GoalMemory:
         for c in gone:
             self.drop(c)
         return len(gone)
+
+    def _regain(self, point: tuple[float, float], seen_from: tuple[float, float] | None) -> int:
+        """Take up again the given-up places within merge_radius of `point` that a sighting
+        from `seen_from` sees from another side (at least regain_distance from where each of
+        their failed approaches ended) and that have regains left; returns the most regains
+        any of them has now (0 when none was taken up)."""
+        cfg = self.config
+        if seen_from is None or cfg.max_regains <= 0:
+            return 0
+        most = 0
+        for g in list(self.given_up):
+            entry = self._given_up_from.get(g)
+            if entry is None or math.hypot(g[0] - point[0], g[1] - point[1]) > cfg.merge_radius:
+                continue
+            ended, regains = entry
+            if regains >= cfg.max_regains or not ended or any(
+                    math.hypot(seen_from[0] - ex, seen_from[1] - ey) < cfg.regain_distance for ex, ey in ended):
+                continue
+            self.given_up.remove(g)
+            del self._given_up_from[g]
+            self.regained += 1
+            most = max(most, regains + 1)
+        return most
 
     def is_given_up(self, point: tuple[float, float]) -> bool:
         """Whether `point` lies within merge_radius of a given-up cluster."""
@@ -241,13 +298,19 @@ class GoalMemory:
             return
         d = math.hypot(c.point[0] - pose.x, c.point[1] - pose.y)
         if d > start_distance - self.config.min_progress:
-            self.approach_failed(c)
+            self.approach_failed(c, (pose.x, pose.y))
 
-    def approach_failed(self, cluster: GoalCluster) -> bool:
-        """Count a failed approach; drops the cluster (returns True) at the limit."""
+    def approach_failed(self, cluster: GoalCluster, at: tuple[float, float] | None = None) -> bool:
+        """Count a failed approach (that ended with the robot `at`, if given); drops the
+        cluster (returns True) at the limit: given up, to be taken up again only from
+        regain_distance of every `at` given (and max_regains times)."""
         cluster.failed_approaches += 1
+        if at is not None:
+            cluster.failed_at.append((float(at[0]), float(at[1])))
         if cluster.failed_approaches >= self.config.max_failed_approaches:
-            self.given_up.append(cluster.point)
+            point = cluster.point
+            self.given_up.append(point)
+            self._given_up_from[point] = (list(cluster.failed_at), cluster.regains)
             self.drop(cluster)
             return True
         return False
@@ -286,6 +349,25 @@ def approach_move(memory: GoalMemory, pose: Pose2D, occupancy=None) -> tuple[flo
     return r, theta, d
 
 
+def nearest_part(cluster: GoalCluster, xs, ys) -> tuple[np.ndarray, np.ndarray]:
+    """For world points (xs, ys) (arrays or scalars), the nearest part of the object the
+    cluster locates: its point, or the nearest point of one of its sightings' spans (the
+    object's visible width), whichever is nearer; returns (qx, qy) arrays of their shape."""
+    px, py = np.asarray(xs, float), np.asarray(ys, float)
+    gx, gy = cluster.point
+    qx, qy = np.full(px.shape, gx), np.full(py.shape, gy)
+    best = np.hypot(px - gx, py - gy)
+    for (ax, ay), (bx, by) in cluster.spans:
+        dx, dy = bx - ax, by - ay
+        n2 = dx * dx + dy * dy
+        t = np.clip(((px - ax) * dx + (py - ay) * dy) / n2, 0.0, 1.0) if n2 > 1e-12 else np.zeros(px.shape)
+        cx, cy = ax + t * dx, ay + t * dy
+        d = np.hypot(px - cx, py - cy)
+        closer = d < best
+        qx, qy, best = np.where(closer, cx, qx), np.where(closer, cy, qy), np.where(closer, d, best)
+    return qx, qy
+
+
 REACH_MARGIN = 0.1
 """A re-aimed final approach ends this much inside the stop distance (the executor stops
 within its goal tolerance of the end point), metres."""
@@ -296,8 +378,9 @@ def reachable_end(memory: GoalMemory, pose: Pose2D, occupancy,
     """Where the final approach to the target should end when `end` (world x, y) cannot be
     reached from the pose over the map's non-inflated cells (unknown counts as free, as in
     the executor's planning grid): the reachable cell centre nearest by path that lies within
-    stop_distance - REACH_MARGIN of the target with it in sight (`target_in_sight`). None
-    when `end` is reachable, or nothing qualifies (the approach then goes as it was)."""
+    stop_distance - REACH_MARGIN of the target's nearest part (`nearest_part`) with that
+    part in sight (`target_in_sight`). None when `end` is reachable, or nothing qualifies (the
+    approach then goes as it was)."""
     t = memory.target
     if t is None or occupancy.state.size == 0:
         return None
@@ -315,9 +398,10 @@ def reachable_end(memory: GoalMemory, pose: Pose2D, occupancy,
         return None
     ii, jj = np.nonzero(np.isfinite(dist))
     xs, ys = occupancy.frame.centres(ii, jj)
-    near = np.hypot(xs - gx, ys - gy) <= cfg.stop_distance - REACH_MARGIN
+    qx, qy = nearest_part(t, xs, ys)
+    near = np.hypot(xs - qx, ys - qy) <= cfg.stop_distance - REACH_MARGIN
     for k in np.flatnonzero(near)[np.argsort(dist[ii[near], jj[near]], kind="stable")]:
-        if target_in_sight(memory, occupancy, float(xs[k]), float(ys[k])):
+        if target_in_sight(memory, occupancy, float(xs[k]), float(ys[k]), (float(qx[k]), float(qy[k]))):
             return float(xs[k]), float(ys[k])
     return None
 
@@ -342,9 +426,10 @@ def line_of_sight(blocked, x0: float, y0: float, x1: float, y1: float, clearance
     return not bool(np.any(blocked(x0 + t * (x1 - x0), y0 + t * (y1 - y0))))
 
 
-def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float) -> bool:
-    """The target is in sight from world (x, y): (x, y) lies on a side of the target's point
-    it was seen from (less than 90 degrees off the direction to one of its sightings' robot
+def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float,
+                    at: tuple[float, float] | None = None) -> bool:
+    """The target (its part at world `at`; default its point) is in sight from world (x, y):
+    (x, y) lies on a side of that part it was seen from (less than 90 degrees off the direction to one of its sightings' robot
     positions: the line of sight's last los_clearance metres are not checked, and a flat
     object on a wall, its point on the wall, would otherwise count as seen through the wall
     from behind), and `line_of_sight` over low furniture (sight_height) holds on the segment
@@ -353,7 +438,7 @@ def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float) -> bool:
     if t is None:
         return False
     cfg = memory.config
-    gx, gy = t.point
+    gx, gy = t.point if at is None else at
     if t.seen_from and not any((x - gx) * (sx - gx) + (y - gy) * (sy - gy) > 0.0 for sx, sy in t.seen_from):
         return False  # behind it: a TV on a wall seen from the next room, through the wall
     blocked = blocked_on(occupancy, cfg.sight_height)
@@ -385,16 +470,16 @@ def blocked_on(occupancy, min_height: float = -np.inf):
 
 
 def in_success_region(memory: GoalMemory, pose: Pose2D, occupancy) -> bool:
-    """The stop rule: the target has been seen from close by, and it is within
-    stop_distance of the pose and in sight (`target_in_sight`: over low furniture, a band
-    2 * sight_halfwidth wide)."""
+    """The stop rule: the target has been seen from close by, and its nearest part
+    (`nearest_part`) is within stop_distance of the pose and in sight (`target_in_sight`:
+    over low furniture, a band 2 * sight_halfwidth wide)."""
     t = memory.target
     if t is None:
         return False
     cfg = memory.config
     if t.best_range > memory.look_distance(t):
         return False
-    gx, gy = t.point
-    if math.hypot(gx - pose.x, gy - pose.y) > cfg.stop_distance:
+    qx, qy = (float(v) for v in nearest_part(t, pose.x, pose.y))
+    if math.hypot(qx - pose.x, qy - pose.y) > cfg.stop_distance:
         return False
-    return target_in_sight(memory, occupancy, pose.x, pose.y)
+    return target_in_sight(memory, occupancy, pose.x, pose.y, (qx, qy))
