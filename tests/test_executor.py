@@ -535,3 +535,33 @@ def test_reachable_says_which_goals_the_planner_would_refuse():
     rep = ex.execute(PolarAction(math.hypot(4.0, 3.0), math.atan2(3.0, 4.0)))  # to (2, 2)
     assert rep.reason == "no_path" and "walled off" in rep.detail
     assert NaiveExecutor(Driver(robot, ekf)).reachable(goals).tolist() == [True] * 4
+
+
+def test_after_two_actions_that_left_the_robot_in_place_planning_ignores_the_presumed_cells():
+    """A footstool top cut by the lower image edge is presumed to reach on towards the robot
+    (OccupancyConfig.below_frame): planning keeps off it. Two actions in a row that leave the
+    robot where it was (presumed_stall 2) drop the presumption for planning (counted as
+    "presumed_dropped"), until an action moves the robot again; presumed_stall None keeps it."""
+    from test_occupancy import Scene, omap, view_of
+
+    here = Pose2D(0.0, 0.0, 0.0)
+    occ = omap(below_frame=0.4)
+    occ.integrate(view_of(Scene(None, [(0.25, -0.4, 1.0, 0.4, 0.11)]), CameraSpec(width=320, height=240), here), here)
+    cell = occ.to_cell(0.3, 0.0)
+    assert occ.presumed.any() and not occ.inflated[cell]
+    assert np.array_equal(occ.inflated_unknown_edge(0.0, presumed=False), occ.inflated)
+    ex = make(KinematicRobot(here), occ)
+    grid_cell = lambda g: g.blocked[g.to_cell(0.3, 0.0)]  # noqa: E731
+    assert grid_cell(ex.grid())
+    ex.action_ended((0.0, 0.0), (0.02, 0.0))  # a turn in place
+    assert grid_cell(ex.grid()) and not ex.presumed_dropped
+    ex.action_ended((0.02, 0.0), (0.0, 0.01))  # a move that found no path
+    assert ex.presumed_dropped and not grid_cell(ex.grid())
+    rep = ex.execute(PolarAction(0.0001, 0.0))
+    assert rep.fallbacks.get("presumed_dropped") == 1
+    ex.action_ended((0.0, 0.0), (0.5, 0.0))  # moved: the presumption counts again
+    assert not ex.presumed_dropped and grid_cell(ex.grid())
+    never = make(KinematicRobot(here), occ, presumed_stall=None)
+    for _ in range(5):
+        never.action_ended((0.0, 0.0), (0.0, 0.0))
+    assert grid_cell(never.grid())

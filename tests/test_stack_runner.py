@@ -65,6 +65,9 @@ class RecordingExecutor:
         return ExecutionReport(self.name, action, action.goal_from(self.driver.pose), reached=True,
                                reason=ExecutionOutcome.REACHED, collisions=2)
 
+    def action_ended(self, start, end) -> None:
+        self.ended = (start, end)
+
 
 # -- StackConfig.build ---------------------------------------------------------------------
 def test_an_unknown_executor_is_refused():

@@ -317,6 +317,24 @@ def test_no_move_on_any_view_turns_in_place():
     assert stack.actions[-1] == PolarAction(0.0, math.pi) and vlm.count("explore_action") == 0
 
 
+def test_with_no_move_facing_away_the_view_beside_the_chosen_one_gets_it():
+    """Only moves ending 70-110 deg from the heading can be planned (the 90 deg view, beside
+    the chosen 150 deg one, not 120 deg away from it): the move is proposed there instead of
+    a turn in place, which would face the same world directions again (generated 49: 30
+    turns in a row)."""
+    class Narrow(ReportingStack):
+        def reachable(self, points):
+            b = np.degrees(np.arctan2(points[:, 1] - self.pose.y, points[:, 0] - self.pose.x) - self.pose.yaw)
+            return np.abs((b + 180.0) % 360.0 - 180.0 - 90.0) <= 20.0
+
+    vlm = ScriptedVLM(predict=predict([[1, 2, 6, 3, 1, 1]]), explore_action=explore_first,
+                      stop=always({"stop": False}))
+    stack = Narrow()
+    rec = agent_for("d", vlm, stack).step()
+    assert rec.turned_around and rec.direction == 1 and rec.candidates
+    assert stack.actions[-1].r > 0.5 and vlm.count("explore_action") == 1
+
+
 def test_explored_rays_are_marked_from_the_occupancy_maps_explored_layer():
     vlm = ScriptedVLM(predict=predict([[1, 9, 1, 1, 1, 1]]), explore_action=explore_first,
                       plan=always({"subtask": "explore", "goal_flag": False}))

@@ -92,6 +92,18 @@ class ExecutorConfig:
     contacts in one episode on ProcTHOR houses h0033 and h0022, issue 13)."""
     max_replans: int = 3
     """Replans after a contact, a blocked path or being stuck."""
+    presumed_stall: int | None = 2
+    """After this many executions in a row that left the robot where it was (within
+    stall_distance: a turn-around, or a move with no path), plan without the map's presumed
+    cells (`OccupancyMap.presumed`: obstacles cut by a view's lower edge, presumed to reach
+    on under it) until the robot has moved again, counted as fallback "presumed_dropped"
+    (None = never). The presumption is a guess about cells no view has seen; where it walls
+    the robot in at its start it would hold it there for the whole episode (generated 49:
+    40 steps without a metre driven, with below_frame 0.4; a success in 28 steps without).
+    A per-plan fallback instead (drop them whenever no path is left) gave way at once, and
+    the first move brushed the footstool the presumption was made for (ProcTHOR 13)."""
+    stall_distance: float = 0.1
+    """See presumed_stall, metres."""
     max_detour: float | None = 2.0
     """A move to a marker in view (not PolarAction.approach) whose plan is longer than this
     times the straight distance to the goal plus detour_slack is not driven (outcome
@@ -155,19 +167,34 @@ class OptimisingExecutor:
         self.mpc = MPCController(cfg.mpc)
         self._backend_fallback_reported = False
         self.plan_grids: list[GridMap] = []
+        self.stalled = 0
+        """Executions in a row that left the robot within stall_distance of where it was."""
 
     # ------------------------------------------------------------------ public
     def grid(self, extra: tuple[float, float] | None = None, *more: tuple[float, float]) -> GridMap:
         """The planning grid from the occupancy map (inflated obstacles; unknown per config),
         padded to contain `extra` (and any `more` points; world metres) where they lie outside."""
         occ = self.occupancy
-        blocked = occ.inflated_unknown_edge(self.config.plan_unknown_edge if self.config.unknown_is_free else 0.0)
+        blocked = occ.inflated_unknown_edge(self.config.plan_unknown_edge if self.config.unknown_is_free else 0.0,
+                                            presumed=not self.presumed_dropped)
         if not self.config.unknown_is_free:
             blocked |= occ.state < 0
         origin = occ.origin
         for pt in ((extra,) if extra is not None else ()) + more:
             blocked, origin = _pad_to(blocked, origin, occ.resolution, pt, fill=not self.config.unknown_is_free)
         return GridMap(blocked, occ.resolution, origin)
+
+    def action_ended(self, start: tuple[float, float], end: tuple[float, float]) -> None:
+        """Note where one action of the robot (a move by `execute`, or a turn in place by the
+        caller) started and ended (world x, y of the pose estimate): see presumed_stall."""
+        moved = math.hypot(end[0] - start[0], end[1] - start[1]) >= self.config.stall_distance
+        self.stalled = 0 if moved else self.stalled + 1
+
+    @property
+    def presumed_dropped(self) -> bool:
+        """Whether planning ignores the map's presumed cells now (see presumed_stall)."""
+        n = self.config.presumed_stall
+        return n is not None and self.stalled >= n
 
     def reachable(self, goals) -> np.ndarray:
         """bool (N,): for each goal (N, 2) world metres, whether planning to it from the pose
@@ -186,6 +213,8 @@ class OptimisingExecutor:
         d, cfg = self.driver, self.config
         goal = action.goal_from(d.pose)
         rep = ExecutionReport(self.name, action, goal)
+        if self.presumed_dropped and self.occupancy.presumed.any():
+            rep.count_fallback("presumed_dropped")
         mpc_fallbacks0 = self.mpc.fallbacks
         self.plan_grids: list[GridMap] = []  # the grid of each (re)plan of this execution, for analysis
         for attempt in range(cfg.max_replans + 1):

@@ -40,6 +40,9 @@ class NaiveExecutor:
         """bool (N,): all True (the naive executor drives without a map or a plan)."""
         return np.ones(len(np.asarray(goals, dtype=float).reshape(-1, 2)), dtype=bool)
 
+    def action_ended(self, start: tuple[float, float], end: tuple[float, float]) -> None:
+        """Nothing to note (OptimisingExecutor.action_ended: the naive executor has no map)."""
+
     def execute(self, action: PolarAction) -> ExecutionReport:
         t0 = time.perf_counter()
         d, cfg, spec = self.driver, self.config, self.driver.robot.spec

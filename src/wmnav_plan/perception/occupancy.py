@@ -397,15 +397,15 @@ class OccupancyMap(Gridded):
         self._stale = True
         return len(cells)
 
-    def inflated_unknown_edge(self, edge: float) -> np.ndarray:
+    def inflated_unknown_edge(self, edge: float, presumed: bool = True) -> np.ndarray:
         """bool (H, W): `inflated`, plus every cell within the inflation radius (the same
         kernel) of an unknown cell lying within `edge` metres of an occupied one (a wall or a
-        door frame seen only in part continues into the unknown cells beside it) or `presumed`
-        (an obstacle cut by a view's lower edge continues under it). edge <= 0 and nothing
-        presumed: a copy of `inflated`."""
+        door frame seen only in part continues into the unknown cells beside it) or, with
+        `presumed`, `presumed` (an obstacle cut by a view's lower edge continues under it).
+        edge <= 0 and nothing presumed: a copy of `inflated`."""
         if self._state.size == 0:
             return self._inflated.copy()
-        rim = self.presumed
+        rim = self.presumed if presumed else np.zeros(self._state.shape, bool)
         if edge > 0:
             occ = (self._state == OCCUPIED).astype(np.uint8)
             near = cv2.dilate(occ, _disc_kernel(edge / self.resolution), borderType=cv2.BORDER_CONSTANT, borderValue=0)

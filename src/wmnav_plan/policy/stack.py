@@ -110,6 +110,7 @@ class NavStack:
             rep = ExecutionReport(kind, action, start if turn else action.goal_from(self.pose),
                                   reason=ExecutionOutcome.INTERRUPTED, detail=str(e))
         self.reports.append(rep)
+        self.executor.action_ended(start, (self.pose.x, self.pose.y))
         return rep
 
     def reachable(self, points) -> np.ndarray:

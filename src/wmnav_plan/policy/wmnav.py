@@ -319,7 +319,7 @@ class WMNavAgent:
                     rec.goal_clusters = self.goals.summary()
                 else:
                     rec.goal_unconfirmed = True
-                    self.goals.approach_failed(t)
+                    self.goals.approach_failed(t, (pose.x, pose.y))
         return True
 
     def _predict(self, rec: StepRecord, pano: Panorama, navs) -> tuple[int, list[float], list[str], dict]:
@@ -424,14 +424,14 @@ class WMNavAgent:
         pose, gcfg = self.stack.pose, self.config.goal
         half = 0.5 * math.radians(view.spec.hfov_deg)
         if self.config.detector == "semantic":
-            point, confirmed = located, True
+            point, confirmed, span = located, True, None
             rec.goal_located_by = "camera" if point is not None else ""
             if point is None and not self.goals.near_blind(pose):
                 self.goals.reject_in_view(pose, view.yaw_offset, half, self.config.semantic_detector.max_range)
         else:
             look = vlm_locate(self.vlm, rec, self.proposer, view, nav, pose, self.goal)
             rec.candidates = [_cand(c) for c in look.candidates]
-            point, confirmed = look.point, look.present
+            point, confirmed, span = look.point, look.present, look.span
             if look.rejects and not self.goals.near_blind(pose):
                 self.goals.reject_in_view(pose, view.yaw_offset, half, view.spec.max_depth + gcfg.merge_radius)
         if point is None:
@@ -440,7 +440,7 @@ class WMNavAgent:
                 self._paint_far(pose, rec.goal_far_point)
             return confirmed
         cluster = self.goals.add(point, self.k, seen_from=(pose.x, pose.y),
-                                 blind_range=sighting_blind_range(rec, view))
+                                 blind_range=sighting_blind_range(rec, view), span=span)
         if cluster is None:  # at a goal given up as out of reach
             self.goal_flag = rec.goal_flag = False
             return confirmed
@@ -474,7 +474,12 @@ class WMNavAgent:
 
     def _explore(self, rec: StepRecord, pano: Panorama, navs, best: int) -> PolarAction:
         """ReasonVLM's move on the chosen view; on a turn-around (reply 0, or no move to
-        offer) the move is proposed on the best view facing away instead."""
+        offer) the move is proposed on the best view facing away instead, and with none there
+        on the best of the two views beside the chosen one; only with no move in any view does
+        the robot turn in place. Beyond WMNav: turning in place towards the views facing away
+        and proposing again on the same world directions, the robot had turned 30 times in a
+        row in a bedroom seen to its walls, while the view beside the chosen one offered a move
+        out (generated 49)."""
         action = self._explore_view(rec, pano.views[best], navs[best])
         if action is not None:
             return action
@@ -483,8 +488,9 @@ class WMNavAgent:
         gap = math.radians(self.config.turn_around_min_gap_deg)
         away = [i for i, v in enumerate(pano.views)
                 if abs(wrap_angle(v.yaw_offset - pano.views[best].yaw_offset)) >= gap - 1e-9]
+        beside = [i for i in range(len(pano.views)) if i != best and i not in away]
         values = rec.cvm_values or rec.scores or [0.0] * len(pano.views)
-        for i in sorted(away, key=lambda i: -values[i]):
+        for i in sorted(away, key=lambda i: -values[i]) + sorted(beside, key=lambda i: -values[i]):
             action = self._explore_view(rec, pano.views[i], navs[i], allow_turn=False)
             if action is not None:
                 rec.direction = i
