@@ -30,7 +30,9 @@ are moves the executor cannot plan to from where the robot stands (NavStack.reac
 planner's start and goal checks on the occupancy map; without them a robot whose map walls
 it into a pocket picks the same unplannable moves step after step, never moving), nor moves
 to where a move from here already got nowhere (the executor's plan failed there, or it would
-not drive the long detour it found).
+not drive the long detour it found); and a turn-around with no move on any view facing away
+takes a move on a view beside the chosen one, before turning in place (which faces the same
+world directions again).
 """
 
 from __future__ import annotations
