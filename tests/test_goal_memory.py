@@ -484,3 +484,31 @@ def test_approach_ended_records_where_a_failed_approach_ended():
     c = mem.add((3.0, 0.0), 0, seen_from=(0.0, 0.0))
     mem.approach_ended(c.id, 3.0, Pose2D(0.1, 0.0, 0.0))
     assert c.failed_approaches == 1 and c.failed_at == [(0.1, 0.0)]
+
+
+@pytest.mark.parametrize("height", [0.5, np.inf])
+def test_an_approach_to_a_target_seen_from_afar_ends_where_it_can_be_looked_at(height):
+    """The sofa scene's target seen only from 4.5 m, the robot at x = -0.5: the approach to
+    0.6 m short of it (standoff 0.6) ends inside the block, so it is re-aimed at the nearest
+    reachable place by path from which a look counts as close (within look_distance - 0.1 of
+    the target), beyond blind + 0.1 of it, with the target in sight over what is lower than
+    the map's tallest obstacles: in front of a low block (0.5 m, a bed under a TV), beside a
+    tall one (a layout's walls)."""
+    from wmnav_plan.policy.goal_memory import REACH_MARGIN, reachable_look
+
+    occ, _, _ = _sofa_scene(height)
+    mem = GoalMemory(GoalMemoryConfig(standoff=0.6))
+    mem.add(_at(2.0, 0.0), 0, seen_from=_at(-2.5, 0.0))
+    pose = Pose2D(*_at(-0.5, 0.0), 0.2)
+    r, theta, d = approach_move(mem, pose, occ)
+    end = (pose.x + r * math.cos(pose.yaw + theta), pose.y + r * math.sin(pose.yaw + theta))
+    assert end == pytest.approx(reachable_look(mem, pose, occ, _at(1.4, 0.0)))
+    i, j = occ.to_cell(*end)
+    assert not occ.inflated[i, j]
+    rng = math.dist(end, _at(2.0, 0.0))
+    assert mem.blind(mem.target) + REACH_MARGIN - 1e-9 <= rng <= mem.look_distance(mem.target) - REACH_MARGIN + 1e-9
+    if height == 0.5:
+        assert end[0] - OX < 1.0 - 0.2 and abs(end[1] - OY) < 0.3  # in front of the low block
+    else:
+        assert abs(end[1] - OY) > 0.5  # beside the tall one
+    assert reachable_look(mem, pose, occ, _at(0.3, 0.0)) is None  # a reachable end stays

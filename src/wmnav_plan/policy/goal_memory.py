@@ -330,19 +330,23 @@ def approach_move(memory: GoalMemory, pose: Pose2D, occupancy=None) -> tuple[flo
     target. With the `occupancy` map, a final approach whose end point cannot be reached
     (inside or walled off behind the furniture around the object) ends instead at the
     reachable place nearest by path from which the target is within the stop distance and in
-    sight (`reachable_end`), if there is one."""
+    sight (`reachable_end`), if there is one; an approach to a target seen only from afar
+    whose end point cannot be reached ends at the nearest reachable place from which it can
+    be looked at (`reachable_look`), if there is one."""
     t = memory.target
     if t is None:
         return None
     gx, gy = t.point
     d = math.hypot(gx - pose.x, gy - pose.y)
     theta = wrap_angle(math.atan2(gy - pose.y, gx - pose.x) - pose.yaw)
-    if t.best_range > memory.look_distance(t):
-        return max(0.0, d - max(memory.config.standoff, t.blind_range + memory.config.blind_margin)), theta, d
-    r = max(0.0, d - memory.config.approach_gap)
+    far = t.best_range > memory.look_distance(t)
+    if far:
+        r = max(0.0, d - max(memory.config.standoff, t.blind_range + memory.config.blind_margin))
+    else:
+        r = max(0.0, d - memory.config.approach_gap)
     if occupancy is not None and r > 0.0:
-        end = reachable_end(memory, pose, occupancy, (pose.x + r * math.cos(pose.yaw + theta),
-                                                       pose.y + r * math.sin(pose.yaw + theta)))
+        aim = (pose.x + r * math.cos(pose.yaw + theta), pose.y + r * math.sin(pose.yaw + theta))
+        end = reachable_look(memory, pose, occupancy, aim) if far else reachable_end(memory, pose, occupancy, aim)
         if end is not None:
             r, theta = math.hypot(end[0] - pose.x, end[1] - pose.y), \
                 wrap_angle(math.atan2(end[1] - pose.y, end[0] - pose.x) - pose.yaw)
@@ -373,18 +377,14 @@ REACH_MARGIN = 0.1
 within its goal tolerance of the end point), metres."""
 
 
-def reachable_end(memory: GoalMemory, pose: Pose2D, occupancy,
-                  end: tuple[float, float]) -> tuple[float, float] | None:
-    """Where the final approach to the target should end when `end` (world x, y) cannot be
-    reached from the pose over the map's non-inflated cells (unknown counts as free, as in
-    the executor's planning grid): the reachable cell centre nearest by path that lies within
-    stop_distance - REACH_MARGIN of the target's nearest part (`nearest_part`) with that
-    part in sight (`target_in_sight`). None when `end` is reachable, or nothing qualifies (the
-    approach then goes as it was)."""
+def _reachable_cells(memory: GoalMemory, pose: Pose2D, occupancy, end: tuple[float, float]):
+    """(xs, ys, path distances) of the cell centres reachable from the pose over the map's
+    non-inflated cells (unknown counts as free, as in the executor's planning grid), within
+    the target's distance + 4 m; None without a target or a map, with the robot off the map,
+    or when `end` (world x, y) is reachable itself."""
     t = memory.target
     if t is None or occupancy.state.size == 0:
         return None
-    cfg = memory.config
     i0, j0 = occupancy.to_cell(pose.x, pose.y)
     if not occupancy.in_bounds(i0, j0):
         return None
@@ -398,10 +398,52 @@ def reachable_end(memory: GoalMemory, pose: Pose2D, occupancy,
         return None
     ii, jj = np.nonzero(np.isfinite(dist))
     xs, ys = occupancy.frame.centres(ii, jj)
+    return xs, ys, dist[ii, jj]
+
+
+def reachable_end(memory: GoalMemory, pose: Pose2D, occupancy,
+                  end: tuple[float, float]) -> tuple[float, float] | None:
+    """Where the final approach to the target should end when `end` (world x, y) cannot be
+    reached from the pose over the map's non-inflated cells (unknown counts as free, as in
+    the executor's planning grid): the reachable cell centre nearest by path that lies within
+    stop_distance - REACH_MARGIN of the target's nearest part (`nearest_part`) with that
+    part in sight (`target_in_sight`). None when `end` is reachable, or nothing qualifies (the
+    approach then goes as it was)."""
+    cells = _reachable_cells(memory, pose, occupancy, end)
+    if cells is None:
+        return None
+    xs, ys, dist = cells
+    t, cfg = memory.target, memory.config
     qx, qy = nearest_part(t, xs, ys)
     near = np.hypot(xs - qx, ys - qy) <= cfg.stop_distance - REACH_MARGIN
-    for k in np.flatnonzero(near)[np.argsort(dist[ii[near], jj[near]], kind="stable")]:
+    for k in np.flatnonzero(near)[np.argsort(dist[near], kind="stable")]:
         if target_in_sight(memory, occupancy, float(xs[k]), float(ys[k]), (float(qx[k]), float(qy[k]))):
+            return float(xs[k]), float(ys[k])
+    return None
+
+
+def reachable_look(memory: GoalMemory, pose: Pose2D, occupancy,
+                   end: tuple[float, float]) -> tuple[float, float] | None:
+    """Where the approach to a target seen only from afar (to be looked at again from close
+    by) should end when `end` cannot be reached (see `reachable_end`): the reachable cell
+    centre nearest by path from which a look counts as close (within look_distance -
+    REACH_MARGIN of the target's point) and shows the object (beyond `blind` + REACH_MARGIN of
+    it), with the point in sight over everything lower than the map's tallest obstacles
+    (walls and tall furniture reach obstacle_max_height; a look from there goes over a bed or
+    a table, to a TV on the wall above it: ProcTHOR 33, where the straight approach ended in
+    the bed under the TV, twice, and the TV was given up). None when `end` is reachable or
+    nothing qualifies."""
+    cells = _reachable_cells(memory, pose, occupancy, end)
+    if cells is None:
+        return None
+    xs, ys, dist = cells
+    t = memory.target
+    gx, gy = t.point
+    r = np.hypot(xs - gx, ys - gy)
+    ok = (r <= memory.look_distance(t) - REACH_MARGIN) & (r >= memory.blind(t) + REACH_MARGIN)
+    tall = occupancy.config.obstacle_max_height - 1e-3
+    for k in np.flatnonzero(ok)[np.argsort(dist[ok], kind="stable")]:
+        if target_in_sight(memory, occupancy, float(xs[k]), float(ys[k]), sight_height=tall):
             return float(xs[k]), float(ys[k])
     return None
 
@@ -427,7 +469,7 @@ def line_of_sight(blocked, x0: float, y0: float, x1: float, y1: float, clearance
 
 
 def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float,
-                    at: tuple[float, float] | None = None) -> bool:
+                    at: tuple[float, float] | None = None, sight_height: float | None = None) -> bool:
     """The target (its part at world `at`; default its point) is in sight from world (x, y):
     (x, y) lies on a side of that part it was seen from (less than 90 degrees off the direction to one of its sightings' robot
     positions: the line of sight's last los_clearance metres are not checked, and a flat
@@ -441,7 +483,7 @@ def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float,
     gx, gy = t.point if at is None else at
     if t.seen_from and not any((x - gx) * (sx - gx) + (y - gy) * (sy - gy) > 0.0 for sx, sy in t.seen_from):
         return False  # behind it: a TV on a wall seen from the next room, through the wall
-    blocked = blocked_on(occupancy, cfg.sight_height)
+    blocked = blocked_on(occupancy, cfg.sight_height if sight_height is None else sight_height)
     d = math.hypot(gx - x, gy - y)
     nx, ny = ((y - gy) / d, (gx - x) / d) if d > 1e-9 else (0.0, 0.0)
     return all(line_of_sight(blocked, x + s * nx, y + s * ny, gx + s * nx, gy + s * ny, cfg.los_clearance,
