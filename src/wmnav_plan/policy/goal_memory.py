@@ -9,17 +9,19 @@ cluster confirmed most recently (ties: more sightings). Evidence the goal-stage 
 confirm is dropped: `reject_in_view` removes every cluster the robot is looking at (within
 the view's field of view and range) when the VLM says the goal is not really there, and a
 cluster the robot has failed to get close to `max_failed_approaches` times is dropped too, and
-later sightings there are ignored (given up: out of reach).
+later sightings there are ignored (given up: out of reach) - except once, from at least
+`regain_distance` from where its failed approaches ended (from another side).
 
 Stop rule: stop only inside the success region - within `success_distance - margin` of the
 target's nearest part (`nearest_part`: its point, or the nearest point of the object's
 visible width a box sighting measured - its sightings lie on the object's floor line, so this
 is the distance to the object's footprint) and in line of sight of that part on the occupancy
-map - and only once the
-target has been seen from close by (a sighting within `verify_distance`): a target seen only
-from afar is approached to `standoff` metres, where the camera still sees the floor at its
-base, and looked at again (GoalVLM on the view facing it, or the camera detector), so a
-point located wrongly from across a room is corrected or dropped instead of stopped at.
+map - and only once the target has been seen from close by (a sighting within
+`verify_distance`): a target seen only from afar is approached to `standoff` metres, where
+the camera still sees the floor at its base (or, with that place in furniture, to where it
+can be looked at: `reachable_look`), and looked at again (GoalVLM on the view facing it, or
+the camera detector), so a point located wrongly from across a room is corrected or dropped
+instead of stopped at.
 Closer than `blind_distance` the pitched camera cannot see the floor before the object, so no
 look there drops a target; an object whose lower edge is above the camera (a TV on a wall)
 leaves the top of the image within its `blind_range`, so it is looked at from beyond that and
