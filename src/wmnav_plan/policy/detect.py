@@ -172,7 +172,7 @@ def surface_span(xyz: np.ndarray, min_points: int = 8) -> tuple[tuple[float, flo
     and an object is wider than the one point that locates it: a TV 1.3-1.7 m wide on a wall
     is within Habitat's success distance from beside its end, 0.9 m from its located middle
     (ProcTHOR episode 33)."""
-    pts = xyz[xyz[:, 2] >= SPAN_MIN_HEIGHT, :2] if len(xyz) else xyz[:, :2]
+    pts = xyz[xyz[:, 2] >= SPAN_MIN_HEIGHT, :2]
     if len(pts) < min_points:
         return None
     mean = pts.mean(axis=0)

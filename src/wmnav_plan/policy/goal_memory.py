@@ -473,11 +473,13 @@ def line_of_sight(blocked, x0: float, y0: float, x1: float, y1: float, clearance
 def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float,
                     at: tuple[float, float] | None = None, sight_height: float | None = None) -> bool:
     """The target (its part at world `at`; default its point) is in sight from world (x, y):
-    (x, y) lies on a side of that part it was seen from (less than 90 degrees off the direction to one of its sightings' robot
-    positions: the line of sight's last los_clearance metres are not checked, and a flat
-    object on a wall, its point on the wall, would otherwise count as seen through the wall
-    from behind), and `line_of_sight` over low furniture (sight_height) holds on the segment
-    to the point and on its parallels sight_halfwidth either side. False without a target."""
+    (x, y) lies on a side of that part it was seen from (less than 90 degrees off the
+    direction to one of its sightings' robot positions: the line of sight's last
+    los_clearance metres are not checked, and a flat object on a wall, its point on the
+    wall, would otherwise count as seen through the wall from behind), and `line_of_sight`
+    over low furniture (obstacles below `sight_height`, default the config's) holds on the
+    segment to that part and on its parallels sight_halfwidth either side. False without a
+    target."""
     t = memory.target
     if t is None:
         return False
