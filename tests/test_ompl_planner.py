@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from exec_maps import RES, two_rooms, walled_goal_map
+from exec_maps import RES, inflate, two_rooms, walled_goal_map
 
 from wmnav_plan.planning.grid_search import shortest_path, shortest_path_length
 from wmnav_plan.planning.gridmap import GridMap
@@ -609,3 +609,92 @@ def test_motion_checks_stay_within_half_a_cell_whatever_the_setting() -> None:
         r = OMPLPlanner(PlannerConfig(validity_resolution=1.0, seed=seed, attempts=1)).plan(g, (0.5, 2.0), (3.5, 2.0))
         assert r.success
         assert_collision_free(g, r.path)
+
+
+# ------------------------------------------------------- skipping motion checks
+def test_free_square_is_the_chessboard_distance_to_blocked_or_outside() -> None:
+    rng = np.random.default_rng(4)
+    blocked = rng.random((23, 31)) < 0.06
+    g = GridMap(blocked, RES)
+    fs = g.free_square()
+    bi, bj = np.nonzero(blocked)
+    h, w = blocked.shape
+    for i in range(h):
+        for j in range(w):
+            outside = min(i + 1, j + 1, h - i, w - j)  # the outside is blocked
+            inside = int(np.max(np.abs(np.stack([bi - i, bj - j])), axis=0).min()) if len(bi) else outside
+            assert fs[i, j] == (0 if blocked[i, j] else min(outside, inside)), (i, j)
+
+
+def _default_and_skipping(grid: GridMap):
+    """A SpaceInformation with OMPL's default motion validator and a skipping validator, both
+    over the planner's point check on `grid`."""
+    from ompl import base as ob
+
+    from wmnav_plan.planning.gridmap import FINE_SUBDIVISION
+    from wmnav_plan.planning.ompl_planner import _SkippingMotionValidator
+
+    space = ob.RealVectorStateSpace(2)
+    bounds = ob.RealVectorBounds(2)
+    x0, y0, x1, y1 = grid.bounds
+    bounds.setLow(0, x0)
+    bounds.setHigh(0, x1)
+    bounds.setLow(1, y0)
+    bounds.setHigh(1, y1)
+    space.setBounds(bounds)
+    space.setLongestValidSegmentFraction(0.5 * grid.resolution / space.getMaximumExtent())
+    fine = grid.safe_fine()
+    rows, flat, inv = fine.shape[1], fine.astype(np.uint8).tobytes(), FINE_SUBDIVISION / grid.resolution
+    ox, oy = grid.origin
+    si = ob.SpaceInformation(space)
+    si.setStateValidityChecker(lambda st: flat[int((st[1] - oy) * inv) * rows + int((st[0] - ox) * inv)] == 1)
+    si.setup()
+    return space, si, _SkippingMotionValidator(si, space, grid, flat, inv)
+
+
+@pytest.mark.parametrize("origin", [(0.0, 0.0), (-3.37, 1.21)])
+def test_skipping_motion_checks_answer_as_omplss_default_validator(origin) -> None:
+    """Random motions on a cluttered map, many grazing obstacles: the same answer as OMPL's
+    DiscreteMotionValidator for every one, and the same segment count."""
+    rng = np.random.default_rng(11)
+    raw = np.zeros((120, 160), dtype=bool)
+    for _ in range(40):
+        i, j = rng.integers(0, 120), rng.integers(0, 160)
+        raw[i:i + rng.integers(1, 12), j:j + rng.integers(1, 12)] = True
+    g = GridMap(inflate(raw, 0.1), RES, origin)
+    space, si, skipping = _default_and_skipping(g)
+    x0, y0, x1, y1 = g.bounds
+    a, b = space.allocState(), space.allocState()
+    free_pts = np.array([g.to_world(i, j) for i, j in np.argwhere(~g.blocked)])
+    answers = {True: 0, False: 0}
+    for k in range(8000):
+        p = free_pts[rng.integers(len(free_pts))] + rng.uniform(-0.5 * RES, 0.5 * RES, 2)
+        length = rng.choice([0.02, 0.3, 1.0, 3.0]) * rng.random()
+        # half of them along an axis, where a vouched radius has the least slack
+        th = rng.uniform(0, 2 * math.pi) if k % 2 else 0.5 * math.pi * rng.integers(4)
+        q = p + length * np.array([math.cos(th), math.sin(th)])
+        a[0], a[1] = float(np.clip(p[0], x0, x1 - 1e-6)), float(np.clip(p[1], y0, y1 - 1e-6))
+        b[0], b[1] = float(np.clip(q[0], x0, x1 - 1e-6)), float(np.clip(q[1], y0, y1 - 1e-6))
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        assert math.ceil(math.sqrt(dx * dx + dy * dy) / space.getLongestValidSegmentLength()) == \
+            space.validSegmentCount(a, b)
+        want = si.checkMotion(a, b)
+        assert skipping.checkMotion(a, b) == want, (k, a[0], a[1], b[0], b[1])
+        answers[want] += 1
+    assert min(answers.values()) > 1000  # both answers well exercised
+
+
+def test_plans_are_the_same_point_for_point_with_omplss_default_validator(rooms: GridMap) -> None:
+    """The whole plan (attempts, simplification) is unchanged by the skipping validator."""
+    rng = np.random.default_rng(3)
+    free_pts = np.array([rooms.to_world(i, j) for i, j in np.argwhere(~rooms.blocked)])
+    fast, slow = OMPLPlanner(PlannerConfig()), OMPLPlanner(PlannerConfig(skip_vouched_points=False))
+    planned = 0
+    for _ in range(12):
+        s, g = free_pts[rng.integers(len(free_pts), size=2)]
+        if rooms.segment_free(s, g):
+            continue
+        a, b = fast.plan(rooms, tuple(s), tuple(g)), slow.plan(rooms, tuple(s), tuple(g))
+        assert a.status == b.status and np.array_equal(a.waypoints, b.waypoints)
+        planned += a.success
+    assert planned >= 5

@@ -103,6 +103,17 @@ class GridMap:
             self._cache["clearance"] = edt * self.resolution
         return self._cache["clearance"]
 
+    def free_square(self) -> np.ndarray:
+        """uint8 (H, W): for each cell, the chessboard distance in cells to the nearest blocked
+        cell or the grid's outside (0 on blocked cells), clipped at 255. Every cell less
+        than that many cells away in both axes is free: a free cell with value d is the
+        centre of a free axis-aligned square of half-width (d - 0.5) * resolution. Cached."""
+        if "free_square" not in self._cache:
+            padded = np.pad(~self.blocked, 1, constant_values=False)
+            cdt = ndimage.distance_transform_cdt(padded, metric="chessboard")[1:-1, 1:-1]
+            self._cache["free_square"] = np.minimum(cdt, 255).astype(np.uint8)
+        return self._cache["free_square"]
+
     def clearance_at(self, x: float, y: float) -> float:
         """Conservative lower bound, metres, on the distance from (x, y) to the nearest
         blocked cell region (or the grid edge); negative inside or next to obstacles."""
