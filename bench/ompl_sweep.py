@@ -1,6 +1,6 @@
 """OMPL planning time against path quality, per planner setting, on ground-truth grids.
 
-    python bench/ompl_sweep.py [--houses 6] [--per-house 10] [--settings 4:1.0,2:0.3,1:0.3] [--out FILE]
+    python bench/ompl_sweep.py [--houses 6] [--per-house 10] [--settings 4:1.0,2:0.3,1:0.3] [--repeat N] [--out FILE]
 
 Problems: generated houses (seeds 0..houses-1), the ground-truth navigable cells at 5 cm as
 the planning grid (`wmnav_sim.house.navgrid`, the benchmark's only use of ground truth),
@@ -9,8 +9,11 @@ range). Per setting: median and p90 of `PlanResult.solve_ms` (the whole `plan` c
 the path length over the grid optimum (`planning.grid_search.shortest_path_length`, a
 16-neighbour Dijkstra refined by string pulling, independent of OMPL). The same problems and
 seed for every setting; medians of one run (the machine's load moves the times). A setting is
-ATTEMPTS:RANGE (PlannerConfig.attempts and .range, metres); --attempts A,B (the old form)
-means A:1.0,B:1.0.
+ATTEMPTS:RANGE (PlannerConfig.attempts and .range, metres), or ATTEMPTS:RANGE:ompl for OMPL's
+default motion validator instead of the skipping one (PlannerConfig.skip_vouched_points
+False: the same paths, for timing the two in one run); --attempts A,B (the old form) means
+A:1.0,B:1.0. --repeat N plans every problem N times per setting, the settings interleaved
+round by round, and takes each problem's median time (less noise from the machine's load).
 """
 
 from __future__ import annotations
@@ -62,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--settings", default="4:1.0,2:0.3,1:0.3",
                     help="comma list of ATTEMPTS:RANGE (PlannerConfig.attempts and .range)")
     ap.add_argument("--attempts", help="comma list of attempts at range 1.0 (instead of --settings)")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds over all settings (median time per problem)")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args(argv)
     probs = problems(args.houses, args.per_house)
@@ -69,21 +73,31 @@ def main(argv: list[str] | None = None) -> int:
                  "settings": {}}
     print(f"{len(probs)} problems")
     spec = ",".join(f"{a}:1.0" for a in args.attempts.split(",")) if args.attempts else args.settings
-    for att, rng in ((int(a), float(r)) for a, r in (item.split(":") for item in spec.split(","))):
-        planner = OMPLPlanner(PlannerConfig(attempts=att, range=rng))
-        ms, ratio, failed = [], [], 0
-        for grid, pa, pb, opt in probs:
-            r = planner.plan(grid, pa, pb)
-            if not r.success:
-                failed += 1
-                continue
-            ms.append(r.solve_ms)
-            ratio.append(r.length / opt)
+    settings = []
+    for item in spec.split(","):
+        parts = item.split(":")
+        att, rng, skip = int(parts[0]), float(parts[1]), not (len(parts) > 2 and parts[2] == "ompl")
+        name = f"attempts={att},range={rng:g}" + ("" if skip else ",validator=ompl")
+        settings.append((name, OMPLPlanner(PlannerConfig(attempts=att, range=rng, skip_vouched_points=skip))))
+    times = {name: [[] for _ in probs] for name, _ in settings}
+    results: dict = {}
+    for _ in range(max(1, args.repeat)):
+        for name, planner in settings:
+            for k, (grid, pa, pb, opt) in enumerate(probs):
+                r = planner.plan(grid, pa, pb)
+                times[name][k].append(r.solve_ms)
+                results.setdefault(name, {})[k] = (r.success, r.length / opt if r.success else math.nan)
+    res["repeat"] = max(1, args.repeat)
+    for name, _ in settings:
+        ok = [k for k, (success, _) in results[name].items() if success]
+        ms = [statistics.median(times[name][k]) for k in ok]
+        ratio = [results[name][k][1] for k in ok]
+        failed = len(probs) - len(ok)
         row = {"ms_median": statistics.median(ms), "ms_p90": float(np.percentile(ms, 90)),
                "ratio_median": statistics.median(ratio), "ratio_p90": float(np.percentile(ratio, 90)),
                "ratio_max": max(ratio), "failed": failed}
-        res["settings"][f"attempts={att},range={rng:g}"] = row
-        print(f"attempts {att}, range {rng:g} m: {row['ms_median']:6.2f} ms median ({row['ms_p90']:.1f} p90), "
+        res["settings"][name] = row
+        print(f"{name}: {row['ms_median']:6.2f} ms median ({row['ms_p90']:.1f} p90), "
               f"length / optimum {row['ratio_median']:.4f} median, {row['ratio_p90']:.4f} p90, "
               f"{row['ratio_max']:.3f} max, {failed} failed")
     if args.out:
