@@ -80,9 +80,10 @@ class PlannerConfig:
     """Independent solve + simplify rounds per `plan`; the shortest result is kept. Guards
     "rrtconnect" against a poor first homotopy class (see `range` for 2 at 0.3 m). For "rrtconnect" each attempt runs
     to max_iterations (the whole time budget as its guard), and the first one that finds
-    nothing ends the rounds; the anytime planners share one budget. 2 attempts plan in half
-    the time (bench/ompl_sweep.py: 4.1 against 8.3 ms median, at 1.012 against 1.009 x the grid
-    optimum) but navigated with less SPL on all 113 benchmark episodes of preset f, in both
+    nothing ends the rounds; the anytime planners share one budget. With OMPL's default
+    motion validator 2 attempts planned in half the time (bench/ompl_sweep.py: 4.1 against
+    8.3 ms median, at 1.012 against 1.009 x the grid optimum; with `skip_vouched_points`,
+    4 attempts take 4.2 ms) but navigated with less SPL on all 113 benchmark episodes of preset f, in both
     pairs measured (-0.023 / -0.008 and -0.014 / -0.029 on ProcTHOR / generated;
     bench/results/f_bf04_all/README.md)."""
     simplify: bool = True
