@@ -143,6 +143,48 @@ def test_a_wall_nearer_than_min_depth_is_marked_occupied():
     assert m.is_free(0.0, 0.0) and m.is_free(-0.3, 0.0, unknown_is_free=True)
 
 
+def test_near_marks_last_only_while_the_camera_is_near_where_they_were_made():
+    """The robot 0.22 m from a wall: its readings, clamped at min_depth, mark cells up to 0.1 m
+    beyond the wall's face (x 0.4). They block planning while the robot stays near; once the
+    camera is more than near_keep from where they were made they are gone, and the wall is
+    where a view from there sees it. They were never log-odds evidence. With near_keep None
+    they stay for good (nothing clears a mark 0.5 m up but a view of that cell)."""
+    scene = Scene((-3.0, -2.0, 0.4, 2.0), [])
+    near_pose = Pose2D(0.0, 0.0, 0.0)
+    lasting, m = omap(near_keep=None), omap(near_keep=1.0)
+    for mm in (lasting, m):
+        mm.integrate(view_of(scene, SMALL, near_pose), near_pose)
+    beyond = m.to_cell(0.475, 0.0)
+    assert m.state[beyond] == OCCUPIED and lasting.state[beyond] == OCCUPIED
+    assert m._logodds[beyond] == 0.0  # no evidence, only a mark
+    still_near = Pose2D(-0.6, 0.0, 0.0)  # 0.6 m back: the marks stay, the wall is seen too
+    m.integrate(view_of(scene, SMALL, still_near), still_near)
+    assert m.state[m.to_cell(0.475, 0.0)] == OCCUPIED
+    far = Pose2D(-1.5, 0.0, 0.0)
+    for mm in (lasting, m):
+        mm.integrate(view_of(scene, SMALL, far), far)
+    assert m.state[m.to_cell(0.475, 0.0)] != OCCUPIED
+    assert lasting.state[lasting.to_cell(0.475, 0.0)] == OCCUPIED
+    for y in (-0.2, 0.0, 0.2):
+        assert _first_occupied_x(m, y, -1.0) == pytest.approx(0.4, abs=0.06), y
+    with pytest.raises(ValueError):
+        omap(near_keep=0.0)
+
+
+def test_the_robots_footprint_clears_near_marks():
+    """A post 0.3 m ahead is read at min_depth: marks land behind it, on open floor. Once the
+    robot stands there (within near_keep of where they were made) they are under its
+    footprint and gone; the post itself stays as the later view saw it."""
+    scene = Scene(None, [(0.3, -0.1, 0.4, 0.1, 1.0)])
+    m = omap()
+    m.integrate(view_of(scene, SMALL, Pose2D(0.0, 0.0, 0.0)), Pose2D(0.0, 0.0, 0.0))
+    behind = m.to_cell(0.5, 0.0)
+    assert m.state[behind] == OCCUPIED
+    there = Pose2D(0.6, 0.0, 0.0)
+    m.integrate(view_of(scene, SMALL, there), there)
+    assert m.state[behind] != OCCUPIED
+
+
 def test_rendered_floor_unprojects_to_zero_height():
     spec = CameraSpec(width=64, height=48)
     pose = Pose2D(0.3, 0.2, -2.0)

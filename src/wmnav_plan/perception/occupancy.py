@@ -72,6 +72,16 @@ class OccupancyConfig:
     """Readings clamped at the camera's min_depth count as obstacle points at min_depth on
     their ray (perception.depth keep_near): the surface is no farther than that. Dropped, a
     wall or a cabinet nearer than min_depth left no trace and the planner drove into it."""
+    near_keep: float | None = 1.0
+    """How long those near marks last: while the camera is within this distance of where they
+    were made, metres (None = for good, as plain obstacle evidence). A mark at min_depth lies
+    up to min_depth - (the true distance) beyond the surface, and as plain evidence it was
+    never cleared: it sits 0.5-0.8 m up, where no floor ray clears it. Standing 0.3 m from a
+    door jamb, the marks came through the opening's edge, and inflated they closed a 0.9 m
+    door for good (generated episode 6 of the benchmark: 40 steps up and down the hallway in
+    front of it). From farther away the surface is seen at its true depth, so the marks are
+    needed only while the robot is near; in state and planning they count as occupied, they
+    add no log-odds, and the robot's own footprint clears them."""
     free_max_height: float = 0.1
     """Ray stretches at or below this height (and above -floor_tolerance) carve free space,
     metres."""
@@ -207,7 +217,8 @@ class OccupancyMap(Gridded):
     def __init__(self, config: OccupancyConfig | None = None) -> None:
         self.config = config or OccupancyConfig()
         cfg = self.config
-        if cfg.resolution <= 0 or cfg.stride < 0 or cfg.ray_spacing <= 0 or cfg.max_range <= 0 or cfg.explored_rays < 1:
+        if (cfg.resolution <= 0 or cfg.stride < 0 or cfg.ray_spacing <= 0 or cfg.max_range <= 0 or cfg.explored_rays < 1
+                or (cfg.near_keep is not None and not cfg.near_keep > 0)):
             raise ValueError(f"invalid OccupancyConfig: {cfg}")
         self._frame: GridFrame | None = None
         self._logodds, self._state_arr = np.zeros((0, 0), np.float32), np.zeros((0, 0), np.int8)
@@ -215,6 +226,8 @@ class OccupancyMap(Gridded):
         self._ztop = np.zeros((0, 0), np.float32)  # highest obstacle point per cell, -inf = none
         self._observed, self._explored, self._inflated_arr = (np.zeros((0, 0), bool) for _ in range(3))
         self._presumed = np.zeros((0, 0), bool)  # see `presumed`
+        self._near_marks: list[tuple[float, float, np.ndarray]] = []
+        """(camera x, y, cell centres (M, 2)) of each view's near marks (see near_keep)."""
         self._stale = False  # the state and inflated layers lag the log-odds (see _state)
         # Inflated iff a cell centre is within radius + half a cell of an occupied centre,
         # i.e. the same test as NavGrid's "navigable" (distance to the cell edge > radius).
@@ -472,6 +485,9 @@ class OccupancyMap(Gridded):
         reach = max(cfg.max_range, cfg.explored_range + cfg.explored_width) + 2 * res
         self._ensure_covers(cam[0] - reach, cam[1] - reach, cam[0] + reach, cam[1] + reach)
 
+        if self._near_marks:
+            self._forget_near_marks(float(cam[0]), float(cam[1]))
+
         dx, dy, z = pts.world[:, 0] - cam[0], pts.world[:, 1] - cam[1], pts.world[:, 2]
         r = np.hypot(dx, dy)
         ok = r > 1e-6
@@ -484,14 +500,18 @@ class OccupancyMap(Gridded):
 
         lo = self._logodds
         zmin_eff = np.where(lo > 0, self._zmin, -np.inf)
-        obst_pts = np.take(pts.world, np.flatnonzero(ok)[obstacle], axis=0)
+        transient = obstacle & pts.near[ok] if cfg.near_keep is not None else np.zeros_like(obstacle)
+        lasting = obstacle & ~transient
+        obst_pts = np.take(pts.world, np.flatnonzero(ok)[lasting], axis=0)
         if cfg.surface_gap > 0:
-            extra = join_neighbours(obst_pts, pts.u[ok][obstacle], pts.v[ok][obstacle], st,
+            extra = join_neighbours(obst_pts, pts.u[ok][lasting], pts.v[ok][lasting], st,
                                     cfg.surface_gap, 0.5 * res)
             obst_pts = np.concatenate([obst_pts, extra])
         occ = self._obstacle_cells(obst_pts)
         free = self._carve(dx, dy, z, r, obstacle, cam, pts.v[ok] // st, pts.u[ok] // st, grid, zmin_eff)
         free &= ~occ
+        if transient.any():
+            free &= ~self._add_near_marks(np.take(pts.world, np.flatnonzero(ok)[transient], axis=0), cam, pose)
         if cfg.below_frame > 0:
             self._presume_below_frame(dx, dy, z, r, obstacle, pts.v[ok] // st, pts.u[ok] // st, grid,
                                       max(1, round(view.spec.fx * math.radians(3.0) / st)), cam)
@@ -511,10 +531,44 @@ class OccupancyMap(Gridded):
         self._stale = True
         self.n_views += 1
 
+    def _add_near_marks(self, pts_world: np.ndarray, cam: np.ndarray, pose: Pose2D) -> np.ndarray:
+        """Keep this view's near marks (see near_keep): the cells with min_obstacle_points of
+        `pts_world` or more, less those under the robot's footprint. bool (H, W) of the cells."""
+        flat, _ = self._flat(pts_world[:, 0], pts_world[:, 1], with_mask=True)
+        cells = (np.bincount(flat, minlength=self._logodds.size) >= self.config.min_obstacle_points).reshape(self.shape)
+        ii, jj = np.nonzero(cells)
+        ox, oy = self.origin
+        xy = np.stack([ox + (jj + 0.5) * self.resolution, oy + (ii + 0.5) * self.resolution], axis=1)
+        xy = xy[np.hypot(xy[:, 0] - pose.x, xy[:, 1] - pose.y) > self._footprint_reach]
+        if len(xy):
+            self._near_marks.append((float(cam[0]), float(cam[1]), xy))
+        return cells
+
+    def _forget_near_marks(self, x: float, y: float) -> None:
+        """Drop the near marks made farther than near_keep from the camera at (x, y), and
+        those under the robot's footprint there."""
+        kept = []
+        for cx, cy, xy in self._near_marks:
+            if math.hypot(cx - x, cy - y) <= self.config.near_keep:
+                xy = xy[np.hypot(xy[:, 0] - x, xy[:, 1] - y) > self._footprint_reach]
+                if len(xy):
+                    kept.append((cx, cy, xy))
+        self._near_marks = kept
+
+    @property
+    def _footprint_reach(self) -> float:
+        """Distance from the robot's centre within which a cell centre is under its footprint
+        (robot radius + half a cell), metres."""
+        return self.config.robot_radius + 0.5 * self.resolution
+
     def _refresh(self) -> None:
-        """Derive the state and inflated layers from the log-odds and the observed mask."""
+        """Derive the state and inflated layers from the log-odds and the observed mask (and
+        the near marks kept, as occupied)."""
         lo = self._logodds
         self._state_arr = np.where(self._observed, (lo > 0).astype(np.int8), np.int8(UNKNOWN)).astype(np.int8)
+        for _, _, xy in self._near_marks:
+            flat, _ = self._flat(xy[:, 0], xy[:, 1], with_mask=True)
+            self._state_arr.reshape(-1)[flat] = OCCUPIED
         occ_u8 = (self._state_arr == OCCUPIED).astype(np.uint8)
         self._inflated_arr = cv2.dilate(occ_u8, self._kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
         self._stale = False
