@@ -176,7 +176,7 @@ def test_the_robots_footprint_clears_near_marks():
     robot stands there (within near_keep of where they were made) they are under its
     footprint and gone; the post itself stays as the later view saw it."""
     scene = Scene(None, [(0.3, -0.1, 0.4, 0.1, 1.0)])
-    m = omap()
+    m = omap(near_keep=1.0)
     m.integrate(view_of(scene, SMALL, Pose2D(0.0, 0.0, 0.0)), Pose2D(0.0, 0.0, 0.0))
     behind = m.to_cell(0.5, 0.0)
     assert m.state[behind] == OCCUPIED

@@ -72,16 +72,19 @@ class OccupancyConfig:
     """Readings clamped at the camera's min_depth count as obstacle points at min_depth on
     their ray (perception.depth keep_near): the surface is no farther than that. Dropped, a
     wall or a cabinet nearer than min_depth left no trace and the planner drove into it."""
-    near_keep: float | None = 1.0
+    near_keep: float | None = None
     """How long those near marks last: while the camera is within this distance of where they
-    were made, metres (None = for good, as plain obstacle evidence). A mark at min_depth lies
-    up to min_depth - (the true distance) beyond the surface, and as plain evidence it was
-    never cleared: it sits 0.5-0.8 m up, where no floor ray clears it. Standing 0.3 m from a
-    door jamb, the marks came through the opening's edge, and inflated they closed a 0.9 m
-    door for good (generated episode 6 of the benchmark: 40 steps up and down the hallway in
-    front of it). From farther away the surface is seen at its true depth, so the marks are
-    needed only while the robot is near; in state and planning they count as occupied, they
-    add no log-odds, and the robot's own footprint clears them."""
+    were made, metres; None = for good, as plain obstacle evidence (the default). A mark at
+    min_depth lies up to min_depth - (the true distance) beyond the surface, and as plain
+    evidence it is never cleared: it sits 0.5-0.8 m up, where no floor ray clears it.
+    Standing 0.3 m from a door jamb, the marks came through the opening's edge, and inflated
+    they closed a 0.9 m door for good (generated episode 6 of the benchmark: 40 steps up and
+    down the hallway in front of it; with 1.0 it succeeds). Kept, the marks count as
+    occupied in state and planning, add no log-odds, and the robot's own footprint clears
+    them. Off by default: at 1.0 on all 113 benchmark episodes (f, g, frontier; 4cee8e5) the
+    results moved both ways: f lost ProcTHOR 5 (a TV above a counter, approached for 40
+    steps) and won generated 6 (0.943 / 0.950 -> 0.925 / 0.967 SR), g the same, frontier lost
+    one on each set, with 2 more false stops on the generated houses."""
     free_max_height: float = 0.1
     """Ray stretches at or below this height (and above -floor_tolerance) carve free space,
     metres."""
