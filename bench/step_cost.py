@@ -66,7 +66,8 @@ HOOKS: list[tuple[str, str, str]] = [
     ("wmnav_plan.world_model.cvm", "CuriosityValueMap.reset_disc", "cvm"),
     ("wmnav_plan.viz.mosaic", "panorama_mosaic", "mosaic_markers"),
     ("wmnav_plan.viz.mosaic", "semantic_mosaic", "mosaic_markers"),
-    ("wmnav_plan.viz.markers", "draw_markers", "mosaic_markers"),
+    ("wmnav_plan.policy.wmnav", "draw_markers", "mosaic_markers"),  # imported by name there
+    ("wmnav_plan.policy.detect", "draw_markers", "mosaic_markers"),
     ("wmnav_plan.vlm.client", "VLMClient.ask", "vlm"),
     ("wmnav_plan.policy.proposer", "ActionProposer.propose_exploration", "proposer"),
     ("wmnav_plan.policy.proposer", "ActionProposer.propose_goal", "proposer"),
