@@ -632,17 +632,9 @@ def _default_and_skipping(grid: GridMap):
     from ompl import base as ob
 
     from wmnav_plan.planning.gridmap import FINE_SUBDIVISION
-    from wmnav_plan.planning.ompl_planner import _SkippingMotionValidator
+    from wmnav_plan.planning.ompl_planner import _SkippingMotionValidator, grid_state_space
 
-    space = ob.RealVectorStateSpace(2)
-    bounds = ob.RealVectorBounds(2)
-    x0, y0, x1, y1 = grid.bounds
-    bounds.setLow(0, x0)
-    bounds.setHigh(0, x1)
-    bounds.setLow(1, y0)
-    bounds.setHigh(1, y1)
-    space.setBounds(bounds)
-    space.setLongestValidSegmentFraction(0.5 * grid.resolution / space.getMaximumExtent())
+    space = grid_state_space(grid, PlannerConfig().validity_resolution)
     fine = grid.safe_fine()
     rows, flat, inv = fine.shape[1], fine.astype(np.uint8).tobytes(), FINE_SUBDIVISION / grid.resolution
     ox, oy = grid.origin

@@ -190,6 +190,22 @@ def _iteration_limit(n: int) -> ob.PlannerTerminationCondition:
     return ob.PlannerTerminationCondition(done)
 
 
+def grid_state_space(grid: GridMap, validity_resolution: float) -> ob.RealVectorStateSpace:
+    """The planner's state space for `grid`: R^2 bounded by the grid, motions checked at a
+    spacing of min(validity_resolution, res/2) (see the module doc)."""
+    space = ob.RealVectorStateSpace(2)
+    bounds = ob.RealVectorBounds(2)
+    x0, y0, x1, y1 = grid.bounds
+    bounds.setLow(0, x0)
+    bounds.setHigh(0, x1)
+    bounds.setLow(1, y0)
+    bounds.setHigh(1, y1)
+    space.setBounds(bounds)
+    spacing = min(validity_resolution, 0.5 * grid.resolution)
+    space.setLongestValidSegmentFraction(spacing / space.getMaximumExtent())
+    return space
+
+
 class _SkippingMotionValidator(ob.MotionValidator):
     """OMPL's `DiscreteMotionValidator` answers, from fewer point checks (for "rrtconnect").
 
@@ -429,16 +445,7 @@ class OMPLPlanner:
             ou.setLogLevel(ou.LOG_NONE)  # OMPL logs an error whenever it is reseeded
             ou.RNG.setSeed(int(cfg.seed))
             ou.setLogLevel(level)
-        space = ob.RealVectorStateSpace(2)
-        bounds = ob.RealVectorBounds(2)
-        x0, y0, x1, y1 = grid.bounds
-        bounds.setLow(0, x0)
-        bounds.setHigh(0, x1)
-        bounds.setLow(1, y0)
-        bounds.setHigh(1, y1)
-        space.setBounds(bounds)
-        spacing = min(cfg.validity_resolution, 0.5 * grid.resolution)
-        space.setLongestValidSegmentFraction(spacing / space.getMaximumExtent())
+        space = grid_state_space(grid, cfg.validity_resolution)
         ss = og.SimpleSetup(space)
 
         fine = grid.safe_fine()
