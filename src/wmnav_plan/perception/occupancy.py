@@ -537,7 +537,7 @@ class OccupancyMap(Gridded):
     def _add_near_marks(self, pts_world: np.ndarray, cam: np.ndarray, pose: Pose2D) -> np.ndarray:
         """Keep this view's near marks (see near_keep): the cells with min_obstacle_points of
         `pts_world` or more, less those under the robot's footprint. bool (H, W) of the cells."""
-        flat, _ = self._flat(pts_world[:, 0], pts_world[:, 1], with_mask=True)
+        flat = self._flat(pts_world[:, 0], pts_world[:, 1])
         cells = (np.bincount(flat, minlength=self._logodds.size) >= self.config.min_obstacle_points).reshape(self.shape)
         ii, jj = np.nonzero(cells)
         ox, oy = self.origin
@@ -570,8 +570,7 @@ class OccupancyMap(Gridded):
         lo = self._logodds
         self._state_arr = np.where(self._observed, (lo > 0).astype(np.int8), np.int8(UNKNOWN)).astype(np.int8)
         for _, _, xy in self._near_marks:
-            flat, _ = self._flat(xy[:, 0], xy[:, 1], with_mask=True)
-            self._state_arr.reshape(-1)[flat] = OCCUPIED
+            self._state_arr.reshape(-1)[self._flat(xy[:, 0], xy[:, 1])] = OCCUPIED
         occ_u8 = (self._state_arr == OCCUPIED).astype(np.uint8)
         self._inflated_arr = cv2.dilate(occ_u8, self._kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
         self._stale = False

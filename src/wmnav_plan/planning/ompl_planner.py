@@ -249,7 +249,8 @@ class _SkippingMotionValidator(ob.MotionValidator):
 
     def _check(self, x1: float, y1: float, x2: float, y2: float) -> bool:
         flat, rows, inv, ox, oy, square, cols, res, longest = self._consts
-        if flat[int((y2 - oy) * inv) * rows + int((x2 - ox) * inv)] != 1:
+        fi2, fj2 = int((y2 - oy) * inv), int((x2 - ox) * inv)
+        if flat[fi2 * rows + fj2] != 1:
             return False
         dx, dy = x2 - x1, y2 - y1
         length = math.sqrt(dx * dx + dy * dy)  # RealVectorStateSpace::distance, same order
@@ -262,8 +263,7 @@ class _SkippingMotionValidator(ob.MotionValidator):
         spacing = length / nd
         k = FINE_SUBDIVISION
         margin = self._MARGIN
-        fi, fj = int((y2 - oy) * inv), int((x2 - ox) * inv)
-        vouched = (square[(fi // k) * cols + fj // k] - 1.5) * res - margin
+        vouched = (square[(fi2 // k) * cols + fj2 // k] - 1.5) * res - margin
         end = nd - (int(vouched / spacing) if vouched > 0.0 else 0)
         j = 1
         fi, fj = int((y1 - oy) * inv), int((x1 - ox) * inv)
