@@ -4,10 +4,13 @@ Usage:
     python bench/step_cost.py [--steps 10] [--sizes 320x240,640x480] [--houses gen0,h0000]
                               [--code LABEL=DIR ...] [--readme] [--profile] [--out FILE]
 
-Each scenario (house x camera size) runs one `wmnav-plan run`-like episode (WMNav preset f,
+Each scenario (house x camera size) runs `wmnav-plan run`-like episodes (WMNav preset f,
 offline VLM, optimising executor, realistic sim, the run recorder writing its pictures and
-video to a temporary directory) for at most --steps decision steps, in a subprocess of its
-own, with the stack's functions wrapped by timers. Per decision step it records the wall time
+video to a temporary directory) until --steps decision steps are timed - the house's episode
+of seed 0, then those of seeds 1, 2, ... if it ended sooner (a two-step episode gave a
+"median" of its cold first step and one other) - in a subprocess of its own and one
+simulator, with the stack's functions wrapped by timers. The process's first step, which
+pays for the renderer's start-up, is also shown alone, and the median without it. Per decision step it records the wall time
 of agent.step plus the recorder, the time inside every stage (inclusive: the render inside a
 look-ahead capture counts in both) and the number of renders. The stages:
 
@@ -79,6 +82,8 @@ HOOKS: list[tuple[str, str, str]] = [
     ("wmnav_plan.estimation.ekf", "PoseEKF.step", "ekf"),
     ("wmnav_plan.experiment.run_outputs", "RunRecorder.on_step", "recording"),
 ]
+MAX_EPISODES = 20
+"""A scenario gives up collecting steps after this many episodes."""
 LEAF_STAGES = frozenset({"step_simulation"})
 """Stages timed by StageTimer.wrap_leaf."""
 STAGES = list(dict.fromkeys(h[2] for h in HOOKS))
@@ -201,7 +206,9 @@ def _import_everything() -> None:
 
 
 def run_scenario(house: str, size: str, steps: int, profile: Path | None) -> dict:
-    """One episode in this process; per-step timings."""
+    """Decision steps in this process until `steps` are timed: the house's episode of seed 0,
+    then (if it ended sooner) those of seeds 1, 2, ... (each drawing its goal category), in
+    one simulator as eval's workers do; per-step timings."""
     _import_everything()
     from wmnav_plan.experiment.config import ExperimentConfig, make_agent, make_vlm, override
     from wmnav_plan.experiment.run_outputs import RunRecorder
@@ -213,57 +220,67 @@ def run_scenario(house: str, size: str, steps: int, profile: Path | None) -> dic
     width, height = (int(a) for a in size.split("x"))
     where = {"house_seed": int(house[3:] or 0)} if house.startswith("gen") else \
         {"house": str(SHARED_HOUSES / f"{house}.json")}
-    cfg = override(ExperimentConfig(), max_steps=steps, width=width, height=height, **where)
-    spec, seed = make_episode(cfg)
-    vlm = make_vlm(cfg, seed)
-    agent = make_agent(cfg, vlm, seed)
+    base = override(ExperimentConfig(), max_steps=steps, width=width, height=height, **where)
     steps_out: list[dict] = []
+    episodes: list[dict] = []
     t_step = [0.0]
-    orig_step = agent.step
-
-    def step():
-        timer.reset()
-        t_step[0] = time.perf_counter()
-        return orig_step()
-
-    agent.step = step
     import contextlib
     import io
 
-    with tempfile.TemporaryDirectory(prefix="step_cost_") as tmp:
-        rec = RunRecorder(Path(tmp), agent)
+    prof = None
+    if profile is not None:
+        import cProfile
 
-        def on_step(r) -> None:
-            with contextlib.redirect_stdout(io.StringIO()):
-                rec.on_step(r)
-            wall = time.perf_counter() - t_step[0]
-            vlm_s = timer.incl.get("vlm", 0.0)
-            act = [round(float(a), 3) for a in r.action] if r.action else None
-            steps_out.append({"step": r.step, "stage": r.stage, "wall_s": wall,
-                              "decision": {"direction": r.direction, "choice": r.choice, "action": act,
-                                           "stop": r.stop}, "vlm_s": vlm_s,
-                              "non_vlm_s": wall - vlm_s, "renders": timer.calls.get("gl", 0),
-                              "physics_steps": timer.calls.get("step_simulation", 0),
-                              "mpc_ticks": timer.calls.get("mpc", 0),
-                              "stages_s": dict(timer.incl), "calls": dict(timer.calls),
-                              "exclusive_s": dict(timer.excl)})
+        prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="step_cost_") as tmp, make_env(base) as env:
+        for n in range(MAX_EPISODES):
+            if len(steps_out) >= steps:
+                break
+            cfg = override(base, max_steps=steps - len(steps_out), seed=n)
+            spec, seed = make_episode(cfg)
+            agent = make_agent(cfg, make_vlm(cfg, seed), seed)
+            orig_step = agent.step
 
-        prof = None
-        if profile is not None:
-            import cProfile
+            def step(orig_step=orig_step):
+                timer.reset()
+                t_step[0] = time.perf_counter()
+                return orig_step()
 
-            prof = cProfile.Profile()
-        t0 = time.perf_counter()
-        with make_env(cfg) as env:
+            agent.step = step
+            (Path(tmp) / f"episode_{n}").mkdir()
+            rec = RunRecorder(Path(tmp) / f"episode_{n}", agent)
+
+            def on_step(r, rec=rec, n=n) -> None:
+                with contextlib.redirect_stdout(io.StringIO()):
+                    rec.on_step(r)
+                wall = time.perf_counter() - t_step[0]
+                vlm_s = timer.incl.get("vlm", 0.0)
+                act = [round(float(a), 3) for a in r.action] if r.action else None
+                steps_out.append({"episode": n, "step": r.step, "stage": r.stage, "wall_s": wall,
+                                  "decision": {"direction": r.direction, "choice": r.choice, "action": act,
+                                               "stop": r.stop}, "vlm_s": vlm_s,
+                                  "non_vlm_s": wall - vlm_s, "renders": timer.calls.get("gl", 0),
+                                  "physics_steps": timer.calls.get("step_simulation", 0),
+                                  "mpc_ticks": timer.calls.get("mpc", 0),
+                                  "stages_s": dict(timer.incl), "calls": dict(timer.calls),
+                                  "exclusive_s": dict(timer.excl)})
+
+            t_ep = time.perf_counter()
             if prof is not None:
                 prof.enable()
             result = run_sim_episode(spec, agent, env, cfg.stack, seed=seed, max_steps=cfg.episodes.max_steps,
                                      on_step=on_step, on_stack=rec.attach)
             if prof is not None:
                 prof.disable()
-        episode_s = time.perf_counter() - t0
-        with contextlib.redirect_stdout(io.StringIO()):
-            rec.finish(cfg, result)
+            ep_s = time.perf_counter() - t_ep
+            with contextlib.redirect_stdout(io.StringIO()):
+                rec.finish(cfg, result)
+            m = result.metrics
+            episodes.append({"seed": n, "object_category": spec.goal_category, "episode_s": ep_s,
+                             **{k: m[k] for k in ("success", "spl", "distance_to_goal", "steps", "path_length",
+                                                  "collisions", "stopped", "failure_cause")}})
+    episode_s = time.perf_counter() - t0
     if prof is not None:
         import pstats
 
@@ -271,12 +288,11 @@ def run_scenario(house: str, size: str, steps: int, profile: Path | None) -> dic
             f.write(f"cProfile of bench/step_cost.py, house {house}, {size}, {len(steps_out)} steps\n\n")
             for key in ("cumulative", "tottime"):
                 pstats.Stats(prof, stream=f).strip_dirs().sort_stats(key).print_stats(45)
-    m = result.metrics
     import wmnav_plan
 
-    return {"house": house, "size": size, "code": str(Path(wmnav_plan.__file__).parents[1]), "hooks": hooks, "episode_s": episode_s, "steps": steps_out,
-            "metrics": {k: m[k] for k in ("success", "spl", "distance_to_goal", "steps", "path_length", "collisions",
-                                          "stopped", "failure_cause")}}
+    return {"house": house, "size": size, "code": str(Path(wmnav_plan.__file__).parents[1]), "hooks": hooks,
+            "episode_s": episode_s, "steps": steps_out, "episodes": episodes,
+            "metrics": {k: v for k, v in episodes[0].items() if k not in ("seed", "object_category", "episode_s")}}
 
 
 # ---------------------------------------------------------------------------------- driver
@@ -298,6 +314,11 @@ def summarise(res: dict) -> dict:
     out = {"steps": len(st), "wall_s": med([s["wall_s"] for s in st]), "non_vlm_s": med([s["non_vlm_s"] for s in st]),
            "vlm_s": med([s["vlm_s"] for s in st]), "renders": med([s["renders"] for s in st]),
            "episode_s": res["episode_s"], "stages_s": {}, "stages_mean_s": {}}
+    # the process's first step pays once for the renderer's start-up (~0.3 s of the first
+    # renders, measured): shown on its own, and the median without it beside the median of all
+    out["episodes"] = len(res.get("episodes", [])) or 1
+    out["first_non_vlm_s"] = st[0]["non_vlm_s"] if st else 0.0
+    out["non_vlm_s_warm"] = med([s["non_vlm_s"] for s in st[1:]])
     for name in STAGES:
         vals = [s["stages_s"].get(name, 0.0) for s in st]
         if any(v > 0 for v in vals):
@@ -324,9 +345,11 @@ def print_table(results: dict) -> None:
         print(f"\n== {key} (median per decision step, seconds)")
         cols = [results["trees"][t]["scenarios"].get(key) for t in trees]
         print(f"{'':18s}" + "".join(f"{t:>12s}" for t in trees))
-        rows = ["wall_s", "non_vlm_s", "vlm_s", "renders", "episode_s"]
+        rows = ["steps", "episodes", "wall_s", "non_vlm_s", "non_vlm_s_warm", "first_non_vlm_s", "vlm_s", "renders",
+                "episode_s"]
         for r in rows:
-            print(f"{r:18s}" + "".join(f"{(c['summary'][r] if c else float('nan')):12.3f}" for c in cols))
+            print(f"{r:18s}" + "".join(f"{(c['summary'].get(r, float('nan')) if c else float('nan')):12.3f}"
+                                       for c in cols))
         for name in STAGES:
             vals = [c["summary"]["stages_mean_s"].get(name) if c else None for c in cols]
             if any(v is not None for v in vals):
@@ -334,7 +357,8 @@ def print_table(results: dict) -> None:
                       + "   (mean)")
         for t, c in zip(trees, cols):
             if c:
-                print(f"  metrics[{t}]: {c['metrics']}")
+                for e in c.get("episodes") or [c["metrics"]]:
+                    print(f"  metrics[{t}]: {e}")
     if any("readme" in results["trees"][t] for t in trees):
         print("\n== README first command (wmnav-plan run --out DIR), wall seconds")
         for t in trees:
