@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from wmnav_plan.interfaces import CameraSpec
 from wmnav_plan.vocabulary import PANORAMA_HEADINGS_DEG
 from wmnav_sim.env import SimConfig, SimEnv
 from wmnav_sim.world.builder import build_house
-from wmnav_sim.world.camera import Camera, RenderConfig, camera_axes, pixel_rays, unproject
+from wmnav_sim.world.camera import Camera, RenderConfig, camera_axes, clip_gl_clears, pixel_rays, unproject
 from wmnav_sim.world.demo_house import demo_house
 
 SPEC = CameraSpec(width=320, height=240)
@@ -210,6 +211,28 @@ def test_egl_renderer_agrees_with_tiny():
     assert np.mean(a.semantic == b.semantic) > 0.97
     both = (a.depth < SPEC.max_depth) & (b.depth < SPEC.max_depth)
     assert np.median(np.abs(a.depth[both] - b.depth[both])) < 0.01
+
+
+def test_egl_views_are_the_same_with_clears_clipped_to_them():
+    """The scissor that confines the EGL plugin's clears to a view's pixels changes none of
+    them, whatever size was rendered before (a larger view after a smaller one, and back)."""
+    if not _egl_available():
+        pytest.skip("EGL renderer not available")
+    runs = []
+    with SimEnv(SimConfig(renderer="egl", camera=SPEC)) as env:
+        env.reset(demo_house(), start=POSES[1])
+        cam = env._require()[2]
+        # the first pass is a warm-up: a process's first EGL views differ from later ones in
+        # a few dozen RGB pixels, clipped or not (measured)
+        for clip in (False, True, False, True):
+            cam.render_config = replace(cam.render_config, clip_clears=clip)
+            runs.append([env.capture(0.0, 2), env.capture(), env.capture(1.0, 2), env.capture(2.0)])
+        assert clip_gl_clears((SPEC.width, SPEC.height))  # the OpenGL library is found here
+    for clipped in (runs[1], runs[3]):
+        for a, b in zip(clipped, runs[2]):
+            assert np.array_equal(a.rgb, b.rgb)
+            assert np.array_equal(a.depth, b.depth)
+            assert np.array_equal(a.semantic, b.semantic)
 
 
 def test_second_egl_env_refused():

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import ctypes.util
 import math
 import os
 import pkgutil
@@ -58,6 +59,13 @@ class RenderConfig:
     light_direction: tuple[float, float, float] = (0.4, 0.3, 1.0)
     """Direction towards the light, world frame (fixed, so shading does not follow the camera;
     TinyRenderer only)."""
+    clip_clears: bool = True
+    """EGL only: confine the plugin's buffer clears to the view's pixels (`clip_gl_clears`).
+    The plugin renders into a 2560 x 2048 window and clears all of it (colour and depth, a
+    second time for the segmentation pass) before every view, though it draws and reads only
+    the view's pixels in its lower-left corner; with Mesa's llvmpipe those clears were half of
+    a 320x240 render's time (45.7 -> 21.3 ms median, the same pixels bit for bit). Where the
+    OpenGL library cannot be found the clears stay whole (only slower)."""
 
     def __post_init__(self) -> None:
         if self.renderer not in RENDERERS:
@@ -105,6 +113,38 @@ def _c_flush() -> None:
         if not _LIBC:
             _LIBC.append(ctypes.CDLL(None))
         _LIBC[0].fflush(None)
+
+
+GL_SCISSOR_TEST = 0x0C11
+"""OpenGL's enum of the scissor test (GL/gl.h)."""
+_GL: list = []
+"""[the process's OpenGL library (ctypes), or None when none was found], once looked up."""
+
+
+def clip_gl_clears(size: tuple[int, int] | None) -> bool:
+    """Scissor the current OpenGL context to the window's lower-left (width, height) = `size`
+    pixels, so that clears touch only them (drawing and reading there are unchanged: the EGL
+    plugin draws and reads a view within exactly that box); None turns the scissor off again.
+    Through GLVND's dispatch library, which the plugin's own calls also go through; returns
+    False where no OpenGL library loads."""
+    if not _GL:
+        lib = None
+        for name in ("libOpenGL.so.0", "libGL.so.1", ctypes.util.find_library("OpenGL"),
+                     ctypes.util.find_library("GL")):
+            if name:
+                with contextlib.suppress(OSError):
+                    lib = ctypes.CDLL(name)
+                    break
+        _GL.append(lib)
+    lib = _GL[0]
+    if lib is None:
+        return False
+    if size is None:
+        lib.glDisable(GL_SCISSOR_TEST)
+        return True
+    lib.glEnable(GL_SCISSOR_TEST)
+    lib.glScissor(0, 0, int(size[0]), int(size[1]))
+    return True
 
 
 def load_egl_plugin(client: int) -> int:
@@ -193,7 +233,10 @@ class Camera:
         """A view from robot pose (x, y, yaw) (world metres/radians) turned by yaw_offset, at
         `spec.scaled(scale)` (rendered at that size, not downsampled)."""
         s, rc = self.spec.scaled(scale), self.render_config
-        with quiet_native_output() if self._renderer == p.ER_BULLET_HARDWARE_OPENGL else contextlib.nullcontext():
+        egl = self._renderer == p.ER_BULLET_HARDWARE_OPENGL
+        if egl:
+            clip_gl_clears((s.width, s.height) if rc.clip_clears else None)
+        with quiet_native_output() if egl else contextlib.nullcontext():
             _, _, rgba, zbuf, seg = p.getCameraImage(
                 s.width, s.height, self.view_matrix(x, y, yaw + yaw_offset), self.projection(s), shadow=0,
                 lightDirection=list(rc.light_direction), renderer=self._renderer, physicsClientId=self.client)
