@@ -63,9 +63,11 @@ class RenderConfig:
     """EGL only: confine the plugin's buffer clears to the view's pixels (`clip_gl_clears`).
     The plugin renders into a 2560 x 2048 window and clears all of it (colour and depth, a
     second time for the segmentation pass) before every view, though it draws and reads only
-    the view's pixels in its lower-left corner; with Mesa's llvmpipe those clears were half of
-    a 320x240 render's time (45.7 -> 21.3 ms median, the same pixels bit for bit). Where the
-    OpenGL library cannot be found the clears stay whole (only slower)."""
+    the view's pixels in its lower-left corner; with Mesa's llvmpipe those clears were 40 % of
+    a 320x240 render's time (bench/step_cost.py, mean per render in WMNav episodes: 23.5 ->
+    14.1 ms on generated house 0, 22.3 -> 11.9 ms on ProcTHOR h0000; 640x480: 38.8 -> 31.3
+    and 35.9 -> 27.4 ms), the same pixels bit for bit. Where the OpenGL library cannot be
+    found the clears stay whole (only slower)."""
 
     def __post_init__(self) -> None:
         if self.renderer not in RENDERERS:
