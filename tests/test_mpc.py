@@ -31,9 +31,15 @@ def trajectory():
     return traj
 
 
+PYTHON = "python"
+"""The interpreted backend, for tests of what only it reports: SQP iteration counts and
+non-convergence (the generated C solver reports neither; its commands are compared with the
+interpreted solver's in test_mpc_codegen.py)."""
+
+
 @pytest.fixture(scope="module")
 def default_mpc() -> MPCController:
-    return MPCController(MPCConfig())
+    return MPCController(MPCConfig(backend=PYTHON))
 
 
 def unicycle(state: np.ndarray, v: float, w: float, dt: float) -> np.ndarray:
@@ -187,7 +193,7 @@ def test_fallback_to_ipopt_when_the_primary_fails(trajectory, solver) -> None:
     """The primary solver limited to one iteration does not converge: fatrop never, SQP not
     from a cold start 4 cm off the reference (a warm SQP tick often needs one iteration only);
     IPOPT takes over on each such tick."""
-    mpc = MPCController(MPCConfig(solver=solver, max_iter=1))
+    mpc = MPCController(MPCConfig(solver=solver, max_iter=1, backend=PYTHON))
     errs, _, _, _ = closed_loop(mpc, trajectory, np.array([1.0, 1.04, 0.3]), 30)
     assert mpc.fallbacks == 30 if solver == "fatrop" else 1 <= mpc.fallbacks < 30
     assert mpc.failures == 0
@@ -233,7 +239,7 @@ def test_fallback_on_corrupt_warm_start(default_mpc, trajectory, monkeypatch) ->
 
 
 def test_both_solvers_failing_is_counted_and_safe(trajectory, monkeypatch) -> None:
-    mpc = MPCController(MPCConfig(horizon=10))
+    mpc = MPCController(MPCConfig(horizon=10, backend=PYTHON))  # one solver class for both
     mpc.set_reference(trajectory, t0=0.0)
     first = mpc.step((1.0, 1.0, 0.3), 0.0, 0.0, 0.0)
     monkeypatch.setattr(type(mpc._primary), "__call__", lambda self: False)  # every solver fails
@@ -244,7 +250,7 @@ def test_both_solvers_failing_is_counted_and_safe(trajectory, monkeypatch) -> No
     assert (cmd.v, cmd.omega) == pytest.approx((plan[2, 3], plan[2, 4]))  # its next stage's speeds
     mpc.step((1.0, 1.0, 0.3), cmd.v, cmd.omega, 0.2)
     assert mpc.failures == 2 and mpc.fallbacks == 2
-    fresh = MPCController(MPCConfig(horizon=10))
+    fresh = MPCController(MPCConfig(horizon=10, backend=PYTHON))
     fresh.set_reference(trajectory, t0=0.0)
     assert fresh.step((1.0, 1.0, 0.3), 0.0, 0.0, 0.0) == VelocityCommand(0.0, 0.0)
     assert fresh.failures == 1
@@ -314,7 +320,7 @@ def test_successful_solve_breaking_dynamics_or_bounds_is_rejected(trajectory, mo
 
 
 def test_a_solver_raising_falls_back_and_is_logged(trajectory, monkeypatch, caplog) -> None:
-    mpc = MPCController(MPCConfig(horizon=10))
+    mpc = MPCController(MPCConfig(horizon=10, backend=PYTHON))
     mpc.set_reference(trajectory, t0=0.0)
     first = mpc.step((1.0, 1.0, 0.3), 0.0, 0.0, 0.0)
     assert mpc.last_status == "ok" and 1 <= mpc.last_iterations <= mpc.config.max_iter

@@ -150,3 +150,15 @@ def test_export_command_rejects_bad_settings(tmp_path, capsys) -> None:
     assert export_main([str(tmp_path / "x"), "--horizon", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "horizon" in err[0]
+
+
+@needs_cc
+def test_auto_backend_is_c_for_sqp_and_python_for_the_other_solvers(cache) -> None:
+    """The default backend, "auto", generates the sqp solver as C (where a compiler builds
+    it) and runs fatrop and IPOPT interpreted, without counting a fallback."""
+    assert MPCConfig().backend == "auto"
+    sqp = MPCController(MPCConfig(cache_dir=str(cache)))
+    assert sqp.backend == "c" and sqp.backend_fallbacks == 0
+    for solver in ("fatrop", "ipopt"):
+        other = MPCController(MPCConfig(solver=solver, cache_dir=str(cache)))
+        assert other.backend == "python" and other.backend_fallbacks == 0

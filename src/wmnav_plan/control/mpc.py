@@ -17,9 +17,9 @@ same NLP is the fallback whenever the primary solution is rejected (counted in `
 Interpreted solvers are called through `Function.buffer()` (inputs and outputs bound once to
 numpy arrays), which avoids ~140 us of Python call overhead per solve.
 
-With `backend="c"` the whole sqpmethod+qrqp solver is generated as plain C
-(`wmnav_plan.control.mpc_codegen`), compiled once into a cache directory and called through
-ctypes, which releases the GIL during the solve: a fast control loop in one thread keeps
+With `backend="c"` (and "auto", the default, for the sqp solver) the whole sqpmethod+qrqp
+solver is generated as plain C (`wmnav_plan.control.mpc_codegen`), compiled once into a cache
+directory and called through ctypes, which releases the GIL during the solve: a fast control loop in one thread keeps
 running while another thread does Python work. When no compiler is there or compilation
 fails, the interpreted solver is used instead (`backend_fallbacks`, logged once).
 
@@ -82,7 +82,7 @@ class TimedReference:
 
 
 SOLVERS = ("sqp", "fatrop", "ipopt")
-BACKENDS = ("python", "c")
+BACKENDS = ("auto", "python", "c")
 
 
 @dataclass(frozen=True)
@@ -126,11 +126,16 @@ class MPCConfig:
     """Primary solver: "sqp" (CasADi sqpmethod + qrqp, Gauss-Newton Hessian; the fast path
     and the only one `backend="c"` generates), "fatrop" or "ipopt". IPOPT is always the
     fallback."""
-    backend: str = "python"
+    backend: str = "auto"
     """How the primary solver runs: "python" (CasADi's interpreted solver through
-    Function.buffer) or "c" (the whole sqp solver generated as C, compiled into `cache_dir`
-    on first use and called through ctypes without the GIL; needs solver "sqp"). Without a
-    working C compiler "c" falls back to "python" (counted in `backend_fallbacks`)."""
+    Function.buffer), "c" (the whole sqp solver generated as C, compiled into `cache_dir`
+    on first use, about 6 s once per configuration and machine, and called through ctypes
+    without the GIL; needs solver "sqp") or "auto" (the default: "c" for solver "sqp",
+    "python" for the others). The C solver gives the interpreted one's commands exactly
+    (bench/mpc.py: max difference 0 over its closed loops) in about 60 % of the time (tick
+    median / p99 0.32 / 0.53 ms against 0.51 / 1.02 ms, bench/results/mpc_c427243.json).
+    Without a working C compiler "c" and "auto" fall back to "python" (counted in
+    `backend_fallbacks`)."""
     cache_dir: str | None = None
     """Directory of compiled C solvers (one subdirectory per hash of the generated code and
     the build settings); None: ~/.cache/wmnav-plan/mpc."""
@@ -272,7 +277,7 @@ class _BufferedSolver:
 class MPCController:
     """Tracks a `Reference`; call `step` once per control period.
 
-    Threads: `step` is the one call a control loop makes. With `backend="c"` its solve (the
+    Threads: `step` is the one call a control loop makes. With the C backend its solve (the
     bulk of a tick) runs in C without the GIL, so other Python threads run meanwhile; the
     rest of `step` (~0.05 ms of numpy) holds it. One controller must not be stepped from two
     threads at once.
@@ -302,12 +307,13 @@ class MPCController:
             self.backend = "python"
             """The backend in use: cfg.backend, or "python" after a C build failure."""
             self.backend_fallbacks = 0
-            """1 when `backend="c"` was asked for but the C solver could not be built or loaded."""
+            """1 when the C solver was asked for (`backend` "c", or "auto" with solver "sqp") but
+            could not be built or loaded."""
             self._primary: _BufferedSolver | object
             if cfg.solver == "sqp":
                 self._primary = None
                 sqp = sqp_solver(cfg)
-                if cfg.backend == "c":
+                if cfg.backend in ("c", "auto"):
                     self._primary = mpc_codegen.load_c_solver(sqp, cfg.compiler, cfg.cache_dir, inputs, nx, ng, npar)
                     if self._primary is None:
                         self.backend_fallbacks = 1
