@@ -4,11 +4,13 @@ stand-alone C program."""
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import re
 import shutil
 import subprocess
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -161,3 +163,30 @@ def test_auto_backend_is_c_for_sqp_and_python_for_the_other_solvers(cache) -> No
     for solver in ("fatrop", "ipopt"):
         other = MPCController(MPCConfig(solver=solver, backend="auto", cache_dir=str(cache)))
         assert other.backend == "python" and other.backend_fallbacks == 0
+
+
+@needs_cc
+def test_controllers_solving_on_threads_at_once_give_the_serial_answers(cache) -> None:
+    """Solver memory slots are never shared: after every instance has been freed, new ones
+    running their solves at once on three threads (the C solve runs without the GIL) give
+    what one at a time gives. CasADi's generated pool handed one slot to two instances once
+    its reference count had been back at zero (wrong commands, then heap corruption)."""
+    cfg = MPCConfig(horizon=10, backend="c", cache_dir=str(cache))
+    gone = [MPCController(cfg) for _ in range(2)]
+    del gone
+    gc.collect()  # every instance freed: the generated pool's reference count would be 0
+    starts = [np.array([0.0, dy, math.pi]) for dy in (0.0, 0.03, -0.03)]
+
+    def run(mpc, start):
+        errs, cmds, _, final = closed_loop(mpc, straight_west(3.0), start, 60)
+        return cmds, final
+
+    serial = [run(MPCController(cfg), s) for s in starts]
+    for _ in range(3):
+        mpcs = [MPCController(cfg) for _ in starts]
+        with ThreadPoolExecutor(max_workers=3) as pool:
+            threaded = list(pool.map(run, mpcs, starts))
+        for (c1, f1), (c2, f2) in zip(serial, threaded):
+            assert np.array_equal(c1, c2) and np.array_equal(f1, f2)
+        del mpcs
+        gc.collect()

@@ -13,9 +13,21 @@ struct wmnav_mpc {
   int mem;
 };
 
+/* One reference to the generated solver that is never given back. When its reference count
+ * falls to zero, CasADi's generated code resets its memory-slot counter but keeps the released
+ * slots on its free stack, so later instances were handed the same slot twice: two instances
+ * solving at once on two threads (the solve runs without Python's GIL) then shared one
+ * solver memory (wrong solutions, then heap corruption). With the count never at zero the
+ * slots are only ever reused from the free stack. Callers serialise new/free (one lock). */
+static int pinned = 0;
+
 wmnav_mpc *wmnav_mpc_new(void) {
   casadi_int sz_arg, sz_res, sz_iw, sz_w;
   wmnav_mpc *s;
+  if (!pinned) {
+    wmnav_mpc_nlp_incref();
+    pinned = 1;
+  }
   if (wmnav_mpc_nlp_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return NULL;
   s = (wmnav_mpc *)calloc(1, sizeof *s);
   if (!s) return NULL;
