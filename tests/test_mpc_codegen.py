@@ -156,8 +156,9 @@ def test_export_command_rejects_bad_settings(tmp_path, capsys) -> None:
 
 @needs_cc
 def test_auto_backend_is_c_for_sqp_and_python_for_the_other_solvers(cache) -> None:
-    """Backend "auto" generates the sqp solver as C (where a compiler builds it) and runs
-    fatrop and IPOPT interpreted, without counting a fallback."""
+    """Backend "auto", the default, generates the sqp solver as C (where a compiler builds
+    it) and runs fatrop and IPOPT interpreted, without counting a fallback."""
+    assert MPCConfig().backend == "auto"
     sqp = MPCController(MPCConfig(backend="auto", cache_dir=str(cache)))
     assert sqp.backend == "c" and sqp.backend_fallbacks == 0
     for solver in ("fatrop", "ipopt"):

@@ -17,11 +17,12 @@ same NLP is the fallback whenever the primary solution is rejected (counted in `
 Interpreted solvers are called through `Function.buffer()` (inputs and outputs bound once to
 numpy arrays), which avoids ~140 us of Python call overhead per solve.
 
-With `backend="c"` (and "auto" for the sqp solver) the whole sqpmethod+qrqp solver is
-generated as plain C (`wmnav_plan.control.mpc_codegen`), compiled once into a cache directory
-and called through ctypes, which releases the GIL during the solve: a fast control loop in
-one thread keeps running while another thread does Python work. When no compiler is there or compilation
-fails, the interpreted solver is used instead (`backend_fallbacks`, logged once).
+With `backend="c"` (and "auto", the default, for the sqp solver) the whole sqpmethod+qrqp
+solver is generated as plain C (`wmnav_plan.control.mpc_codegen`), compiled once into a cache
+directory and called through ctypes, which releases the GIL during the solve: a fast control
+loop in one thread keeps running while another thread does Python work. When no compiler is
+there or compilation fails, the interpreted solver is used instead (`backend_fallbacks`,
+logged once).
 
 Solutions are checked (finite, dynamics residual, bounds) before use; a solver's "success"
 alone is not trusted, and generated solvers report none at all.
@@ -126,20 +127,18 @@ class MPCConfig:
     """Primary solver: "sqp" (CasADi sqpmethod + qrqp, Gauss-Newton Hessian; the fast path
     and the only one `backend="c"` generates), "fatrop" or "ipopt". IPOPT is always the
     fallback."""
-    backend: str = "python"
-    """How the primary solver runs: "python" (the default: CasADi's interpreted solver
-    through Function.buffer), "c" (the whole sqp solver generated as C, compiled into
-    `cache_dir` on first use, about 6 s once per configuration and machine, and called
-    through ctypes without the GIL; needs solver "sqp") or "auto" ("c" for solver "sqp",
+    backend: str = "auto"
+    """How the primary solver runs: "python" (CasADi's interpreted solver through
+    Function.buffer), "c" (the whole sqp solver generated as C, compiled into `cache_dir` on
+    first use, about 6 s once per configuration and machine, and called through ctypes
+    without the GIL; needs solver "sqp") or "auto" (the default: "c" for solver "sqp",
     "python" for the others). The C solver ticks in about 60 % of the time (median / p99
     0.32 / 0.53 ms against 0.51 / 1.02 ms, bench/results/mpc_c427243.json) and gives the
-    same commands over bench/mpc.py's closed loops, but not bit for bit in whole episodes:
-    with "auto", 12 of 113 benchmark episodes of preset f drove slightly different paths
-    (SR unchanged, SPL 0.564 -> 0.562 and 0.563 -> 0.563, bench/ablations.py at c16abbf),
-    and three episodes in flight in one process (threads) gave path lengths 1e-8 apart
-    from the same episodes one at a time, which the interpreted solver does not: until
-    that is understood it is not the default. Without a working C compiler "c" and "auto"
-    fall back to "python" (counted in `backend_fallbacks`)."""
+    same commands over bench/mpc.py's closed loops; over whole episodes its results differ in
+    the last digits, which moved the paths of 12 of 113 benchmark episodes of preset f a
+    little (the same successes; SPL 0.564 -> 0.562 and 0.563 -> 0.563,
+    bench/results/f_c16abbf_mpc_auto_all). Without a working C compiler "c" and "auto" fall
+    back to "python" (counted in `backend_fallbacks`)."""
     cache_dir: str | None = None
     """Directory of compiled C solvers (one subdirectory per hash of the generated code and
     the build settings); None: ~/.cache/wmnav-plan/mpc."""
