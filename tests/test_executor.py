@@ -537,6 +537,36 @@ def test_reachable_says_which_goals_the_planner_would_refuse():
     assert NaiveExecutor(Driver(robot, ekf)).reachable(goals).tolist() == [True] * 4
 
 
+def test_after_three_actions_that_left_the_robot_in_place_it_plans_with_the_smaller_margin():
+    """A robot standing in a corridor 0.6 m wide (two walls along it; the robot is 0.36 m
+    across) that the map's inflation (radius + 0.10 m) closes: every goal along it is walled
+    off. After three actions in a row that left it where it was (squeeze_stall 3) planning
+    uses radius + squeeze_margin (counted as "squeezed") and the robot drives out, without a
+    contact; once it has moved, the full inflation holds again. squeeze_stall None never
+    squeezes."""
+    layout = np.zeros((120, 120), dtype=np.int8)
+    layout[53, :] = layout[66, :] = 1  # wall cells at y = -0.35..-0.30 and 0.30..0.35 m
+    occ = OccupancyMap.from_layout(layout, (-3.0, -3.0), OccupancyConfig(stride=1))
+    goal = PolarAction(1.5, 0.0)
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
+    ex = make(robot, occ)
+    assert not ex.reachable([(1.5, 0.0)])[0]
+    assert ex.execute(goal).reason in ("no_path", "start_blocked") and robot.pose.x == 0.0
+    for k in range(3):
+        assert not ex.squeezed
+        ex.action_ended((0.0, 0.0), (0.0, 0.0))
+    assert ex.squeezed and ex.reachable([(1.5, 0.0)])[0]
+    rep = ex.execute(goal)
+    assert rep.reached and rep.fallbacks.get("squeezed") == 1 and rep.collisions == 0
+    assert math.dist((robot.pose.x, robot.pose.y), (1.5, 0.0)) < 0.15
+    ex.action_ended((0.0, 0.0), (robot.pose.x, robot.pose.y))
+    assert not ex.squeezed and not ex.reachable([(3.0, 0.0)])[0]
+    never = make(KinematicRobot(Pose2D(0.0, 0.0, 0.0)), occ, squeeze_stall=None)
+    for _ in range(5):
+        never.action_ended((0.0, 0.0), (0.0, 0.0))
+    assert not never.reachable([(1.5, 0.0)])[0]
+
+
 def test_after_two_actions_that_left_the_robot_in_place_planning_ignores_the_presumed_cells():
     """A footstool top cut by the lower image edge is presumed to reach on towards the robot
     (OccupancyConfig.below_frame): planning keeps off it. Two actions in a row that leave the

@@ -104,6 +104,19 @@ class ExecutorConfig:
     the first move brushed the footstool the presumption was made for (ProcTHOR 13)."""
     stall_distance: float = 0.1
     """See presumed_stall, metres."""
+    squeeze_stall: int | None = 3
+    """After this many executions in a row that left the robot where it was (within
+    stall_distance), plan on the map inflated by the robot's radius + squeeze_margin instead
+    of the map's inflation radius (OccupancyConfig.inflation_margin) until the robot has
+    moved again, counted as fallback "squeezed" (None = never). The map places walls and
+    furniture up to a cell or two nearer than they are, so a gap the robot fits through with
+    room to spare can close on the inflated map: a start between a bed and a wall 0.7 m apart
+    (generated house 2330041505 of the seed-1 set) stood 40 steps without a move, every goal
+    "walled off from the start". The map's margin everywhere at 0.05 instead of 0.10 brought
+    contacts back (bench/results/f_g_frontier_76e1a0b_margin005_all): the smaller margin is
+    taken only where the robot would otherwise not move at all, after presumed_stall's."""
+    squeeze_margin: float = 0.03
+    """See squeeze_stall, metres."""
     max_detour: float | None = 2.0
     """A move to a marker in view (not PolarAction.approach) whose plan is longer than this
     times the straight distance to the goal plus detour_slack is not driven (outcome
@@ -176,7 +189,8 @@ class OptimisingExecutor:
         padded to contain `extra` (and any `more` points; world metres) where they lie outside."""
         occ = self.occupancy
         blocked = occ.inflated_unknown_edge(self.config.plan_unknown_edge if self.config.unknown_is_free else 0.0,
-                                            presumed=not self.presumed_dropped)
+                                            presumed=not self.presumed_dropped,
+                                            margin=self.config.squeeze_margin if self.squeezed else None)
         if not self.config.unknown_is_free:
             blocked |= occ.state < 0
         origin = occ.origin
@@ -194,6 +208,12 @@ class OptimisingExecutor:
     def presumed_dropped(self) -> bool:
         """Whether planning ignores the map's presumed cells now (see presumed_stall)."""
         n = self.config.presumed_stall
+        return n is not None and self.stalled >= n
+
+    @property
+    def squeezed(self) -> bool:
+        """Whether planning uses the smaller inflation now (see squeeze_stall)."""
+        n = self.config.squeeze_stall
         return n is not None and self.stalled >= n
 
     def reachable(self, goals) -> np.ndarray:
@@ -215,6 +235,8 @@ class OptimisingExecutor:
         rep = ExecutionReport(self.name, action, goal)
         if self.presumed_dropped and self.occupancy.presumed.any():
             rep.count_fallback("presumed_dropped")
+        if self.squeezed:
+            rep.count_fallback("squeezed")
         mpc_fallbacks0 = self.mpc.fallbacks
         self.plan_grids: list[GridMap] = []  # the grid of each (re)plan of this execution, for analysis
         for attempt in range(cfg.max_replans + 1):

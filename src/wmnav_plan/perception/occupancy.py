@@ -413,14 +413,21 @@ class OccupancyMap(Gridded):
         self._stale = True
         return len(cells)
 
-    def inflated_unknown_edge(self, edge: float, presumed: bool = True) -> np.ndarray:
+    def inflated_unknown_edge(self, edge: float, presumed: bool = True, margin: float | None = None) -> np.ndarray:
         """bool (H, W): `inflated`, plus every cell within the inflation radius (the same
         kernel) of an unknown cell lying within `edge` metres of an occupied one (a wall or a
         door frame seen only in part continues into the unknown cells beside it) or, with
         `presumed`, `presumed` (an obstacle cut by a view's lower edge continues under it).
-        edge <= 0 and nothing presumed: a copy of `inflated`."""
+        edge <= 0 and nothing presumed: a copy of `inflated`. With `margin`, the inflation
+        radius is robot_radius + margin instead of the config's (`inflated` then means the
+        layer inflated so)."""
         if self._state.size == 0:
             return self._inflated.copy()
+        kernel, base = self._kernel, self._inflated
+        if margin is not None:
+            kernel = _disc_kernel((self.config.robot_radius + margin) / self.resolution + 0.5)
+            occupied = (self._state == OCCUPIED).astype(np.uint8)
+            base = cv2.dilate(occupied, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
         rim = self.presumed if presumed else np.zeros(self._state.shape, bool)
         if edge > 0:
             occ = (self._state == OCCUPIED).astype(np.uint8)
@@ -428,8 +435,8 @@ class OccupancyMap(Gridded):
             rim = rim | ((near > 0) & (self._state == UNKNOWN))
         rim = rim.astype(np.uint8)
         if not rim.any():
-            return self._inflated.copy()
-        return self._inflated | (cv2.dilate(rim, self._kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0)
+            return base.copy()
+        return base | (cv2.dilate(rim, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0)
 
     def snapshot(self) -> OccupancySnapshot:
         return OccupancySnapshot(self.origin, self.resolution, self._state.copy(), self._inflated.copy(),
