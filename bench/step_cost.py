@@ -10,9 +10,10 @@ video to a temporary directory) until --steps decision steps are timed - the hou
 of seed 0, then those of seeds 1, 2, ... if it ended sooner (a two-step episode gave a
 "median" of its cold first step and one other) - in a subprocess of its own and one
 simulator, with the stack's functions wrapped by timers. The process's first step, which
-pays for the renderer's start-up, is also shown alone, and the median without it. Per decision step it records the wall time
-of agent.step plus the recorder, the time inside every stage (inclusive: the render inside a
-look-ahead capture counts in both) and the number of renders. The stages:
+pays for the renderer's start-up, is also shown alone, and the median without it. Per
+decision step it records the wall time of agent.step plus the recorder, the time inside
+every stage (inclusive: the render inside a look-ahead capture counts in both) and the
+number of renders. The stages:
 
     observe, panorama (the 6-view capture), render (Camera.render), gl (pybullet's
     getCameraImage inside it), depth_to_points (perception.depth.unproject), integrate
@@ -248,8 +249,9 @@ def run_scenario(house: str, size: str, steps: int, profile: Path | None) -> dic
                 return orig_step()
 
             agent.step = step
-            (Path(tmp) / f"episode_{n}").mkdir()
-            rec = RunRecorder(Path(tmp) / f"episode_{n}", agent)
+            out = Path(tmp) / f"episode_{n}"
+            out.mkdir()
+            rec = RunRecorder(out, agent)
 
             def on_step(r, rec=rec, n=n) -> None:
                 with contextlib.redirect_stdout(io.StringIO()):

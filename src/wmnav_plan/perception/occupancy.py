@@ -424,13 +424,12 @@ class OccupancyMap(Gridded):
         if self._state.size == 0:
             return self._inflated.copy()
         kernel, base = self._kernel, self._inflated
+        occ = (self._state == OCCUPIED).astype(np.uint8) if margin is not None or edge > 0 else None
         if margin is not None:
             kernel = _disc_kernel((self.config.robot_radius + margin) / self.resolution + 0.5)
-            occupied = (self._state == OCCUPIED).astype(np.uint8)
-            base = cv2.dilate(occupied, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
+            base = cv2.dilate(occ, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
         rim = self.presumed if presumed else np.zeros(self._state.shape, bool)
         if edge > 0:
-            occ = (self._state == OCCUPIED).astype(np.uint8)
             near = cv2.dilate(occ, _disc_kernel(edge / self.resolution), borderType=cv2.BORDER_CONSTANT, borderValue=0)
             rim = rim | ((near > 0) & (self._state == UNKNOWN))
         rim = rim.astype(np.uint8)
