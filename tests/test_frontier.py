@@ -8,7 +8,7 @@ import pytest
 from scipy import ndimage
 
 from wmnav_plan.perception.occupancy import OccupancyConfig, OccupancyMap
-from wmnav_plan.policy.frontier import frontier_sectors, nearest_frontier
+from wmnav_plan.policy.frontier import frontier_reachable, frontier_sectors, nearest_frontier
 
 HEADINGS = [math.radians(a) for a in (30, 90, 150, 210, 270, 330)]
 
@@ -323,3 +323,58 @@ def test_frontier_sectors_value_a_later_small_group_by_its_own_cells():
     got = frontier_sectors(occ, x, y, 0.0, HEADINGS_0, 40, 5.0, coarsen=1)
     d = np.min(np.hypot(east_cells[:, 0] - 45, east_cells[:, 1] - 60)) * occ.resolution
     assert got[0] == pytest.approx(len(east_cells) / 40 * math.exp(-d / 5.0), rel=0.06)
+
+
+def pocket(gap: float = 0.5) -> OccupancyMap:
+    """5 cm cells, world [-4, 4] m both ways, unknown but for: a room of known floor x, y in
+    [-1, 1] walled all round, its east wall open over `gap` metres about y = 0; beyond the
+    opening a known corridor x in [1.05, 3], y in [-0.5, 0.5], unknown space on its three
+    other sides (its frontier). The robot's room has no frontier of its own. At 0.5 m the
+    map's inflation (robot radius 0.18 + 0.10) closes the opening; radius + 0.03 leaves two
+    cells of it open."""
+    state = np.full((160, 160), -1, np.int8)
+
+    def cells(x0, x1, y0, y1):
+        return (slice(int(round((y0 + 4) / 0.05)), int(round((y1 + 4) / 0.05))),
+                slice(int(round((x0 + 4) / 0.05)), int(round((x1 + 4) / 0.05))))
+
+    state[cells(-1.05, 1.05, -1.05, 1.05)] = 1
+    state[cells(-1.0, 1.0, -1.0, 1.0)] = 0
+    state[cells(1.0, 1.05, -0.5 * gap, 0.5 * gap)] = 0
+    state[cells(1.05, 3.0, -0.5, 0.5)] = 0
+    return OccupancyMap.from_layout(state, (-4.0, -4.0), OccupancyConfig(stride=1))
+
+
+def test_a_frontier_beyond_an_opening_the_inflation_closes_is_not_reachable_until_it_is_inflated_less():
+    occ = pocket()
+    assert occ.inflation_margin == pytest.approx(0.10)
+    assert frontier_reachable(occ, 0.0, 0.0, 20) is False
+    assert frontier_reachable(occ, 2.0, 0.0, 20) is True  # from the corridor it is
+    occ.set_inflation_margin(0.03)
+    assert occ.inflation_margin == pytest.approx(0.03)
+    assert frontier_reachable(occ, 0.0, 0.0, 20) is True
+    occ.set_inflation_margin(None)
+    assert frontier_reachable(occ, 0.0, 0.0, 20) is False
+    assert frontier_reachable(pocket(gap=0.8), 0.0, 0.0, 20) is True  # a door's width stays open
+    with pytest.raises(ValueError, match="margin"):
+        occ.set_inflation_margin(-0.01)
+
+
+def test_no_frontier_left_or_only_small_ones_is_none_not_enclosed():
+    occ = pocket()
+    assert frontier_reachable(occ, 0.0, 0.0, 10_000) is None
+    known = OccupancyMap.from_layout(np.where(occ.state < 0, 1, occ.state).astype(np.int8), occ.origin,
+                                     OccupancyConfig(stride=1))
+    assert frontier_reachable(known, 0.0, 0.0, 20) is None
+    assert frontier_reachable(OccupancyMap(), 0.0, 0.0, 20) is None
+
+
+def test_the_inflated_layer_follows_the_margin_set():
+    occ = pocket()
+    i, j = occ.to_cell(1.025, 0.0)  # the middle of the opening
+    assert occ.inflated[i, j]
+    occ.set_inflation_margin(0.03)
+    assert not occ.inflated[i, j]
+    assert np.array_equal(occ.inflated, occ.inflated_unknown_edge(0.0, presumed=False, margin=0.03))
+    occ.set_inflation_margin(None)
+    assert occ.inflated[i, j]

@@ -14,7 +14,7 @@ from test_executor import KinematicRobot
 from test_navigability import make_view
 
 from wmnav_plan.control.drive import PURE_TURN_R_M, Driver, ExecutionOutcome, ExecutionReport, PolarAction
-from wmnav_plan.control.executor import OptimisingExecutor
+from wmnav_plan.control.executor import ExecutorConfig, OptimisingExecutor
 from wmnav_plan.control.naive import NaiveExecutor
 from wmnav_plan.interfaces import (
     CameraSpec, Odometry, Panorama, Pose2D, PoseFix, RobotInterrupted, StepResult,
@@ -304,3 +304,37 @@ def test_reachable_asks_the_built_executor_at_the_ekf_pose():
     assert stack.reachable([(-3.0, 3.0), (1.0, 0.0)]).tolist() == [False, True]
     naive = StackConfig(executor="naive").build(robot, first_step(Pose2D(0.0, 0.0, 0.0)))
     assert naive.reachable([(-3.0, 3.0)]).tolist() == [True]
+
+
+def test_enclosed_by_the_inflation_the_map_is_inflated_less_and_only_the_plan_that_needs_it_uses_it():
+    """A robot in a room whose one way out (0.5 m wide; the robot is 0.36 m across) the
+    map's inflation closes: after a panorama's map update the stack inflates by radius +
+    enclosed_margin, so the corridor beyond is reachable. A move inside the room still plans
+    with the configured inflation (fallback "enclosed" only); the move out plans on the
+    smaller one ("enclosed_plan" too) without a contact; from the corridor, whose frontier
+    the configured inflation reaches, the map is inflated as configured again.
+    enclosed_margin None never changes the inflation."""
+    from test_frontier import pocket
+
+    robot = KinematicRobot(Pose2D(0.0, 0.0, 0.0))
+    stack = StackConfig(execution=ExecutorConfig(recheck_s=None)).build(robot, first_step(Pose2D(0.0, 0.0, 0.0)))
+    stack.occupancy = stack.executor.occupancy = pocket()
+    assert not stack.enclosed and not stack.reachable([(2.5, 0.0)])[0]
+    stack.update_enclosed()
+    assert stack.enclosed and stack.reachable([(2.5, 0.0)])[0]
+    inside = stack.execute(PolarAction(0.5, math.pi / 2))
+    assert inside.reached and inside.fallbacks == {"enclosed": 1}, (inside.fallbacks, inside.detail)
+    p = stack.pose
+    out = stack.execute(PolarAction(math.hypot(2.5 - p.x, p.y), math.atan2(-p.y, 2.5 - p.x) - p.yaw))  # to (2.5, 0)
+    assert out.reached and out.collisions == 0, out.detail
+    assert out.fallbacks.get("enclosed") == 1 and out.fallbacks.get("enclosed_plan") == 1
+    assert math.dist((robot.pose.x, robot.pose.y), (2.5, 0.0)) < 0.15
+    stack.update_enclosed()
+    assert not stack.enclosed and stack.occupancy.inflation_margin == pytest.approx(0.10)
+    never = StackConfig(enclosed_margin=None).build(KinematicRobot(Pose2D(0.0, 0.0, 0.0)),
+                                                    first_step(Pose2D(0.0, 0.0, 0.0)))
+    never.occupancy = never.executor.occupancy = pocket()
+    never.update_enclosed()
+    assert not never.enclosed and not never.reachable([(2.5, 0.0)])[0]
+    with pytest.raises(ValueError, match="enclosed_margin"):
+        StackConfig(enclosed_margin=-0.1)

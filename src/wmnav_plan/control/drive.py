@@ -134,6 +134,15 @@ class ExecutionReport:
         self.fallbacks[name] = self.fallbacks.get(name, 0) + 1
 
 
+def fallback_counts(reports) -> dict[str, int]:
+    """The fallbacks of `reports` (ExecutionReports) summed per name, names sorted."""
+    out: dict[str, int] = {}
+    for rep in reports:
+        for name, n in rep.fallbacks.items():
+            out[name] = out.get(name, 0) + int(n)
+    return dict(sorted(out.items()))
+
+
 class Driver:
     """One robot + its EKF: ticks, and the recovery manoeuvres built on them."""
 

@@ -184,13 +184,17 @@ class OptimisingExecutor:
         """Executions in a row that left the robot within stall_distance of where it was."""
 
     # ------------------------------------------------------------------ public
-    def grid(self, extra: tuple[float, float] | None = None, *more: tuple[float, float]) -> GridMap:
+    def grid(self, extra: tuple[float, float] | None = None, *more: tuple[float, float],
+             margin: float | None = None) -> GridMap:
         """The planning grid from the occupancy map (inflated obstacles; unknown per config),
-        padded to contain `extra` (and any `more` points; world metres) where they lie outside."""
+        padded to contain `extra` (and any `more` points; world metres) where they lie outside.
+        Obstacles are inflated by the robot's radius + `margin`, or by default squeeze_margin
+        when squeezed, else the map's current margin (OccupancyMap.inflation_margin)."""
         occ = self.occupancy
+        if margin is None and self.squeezed:
+            margin = self.config.squeeze_margin
         blocked = occ.inflated_unknown_edge(self.config.plan_unknown_edge if self.config.unknown_is_free else 0.0,
-                                            presumed=not self.presumed_dropped,
-                                            margin=self.config.squeeze_margin if self.squeezed else None)
+                                            presumed=not self.presumed_dropped, margin=margin)
         if not self.config.unknown_is_free:
             blocked |= occ.state < 0
         origin = occ.origin
@@ -327,6 +331,15 @@ class OptimisingExecutor:
         d, cfg = self.driver, self.config
         p = d.pose
         grid = self.grid(extra=goal)
+        occ = self.occupancy
+        if occ.inflation_margin < occ.config.inflation_margin and not self.squeezed:
+            # the map is inflated less for now (policy.stack.StackConfig.enclosed_margin): a
+            # goal the configured inflation reaches is planned with its clearance
+            full = self.grid(goal, margin=occ.config.inflation_margin)
+            if self.planner.reachable(full, (p.x, p.y), [goal])[0]:
+                grid = full
+            else:
+                rep.count_fallback("enclosed_plan")
         plan = self.planner.plan(grid, (p.x, p.y), goal)
         rep.ompl_ms.append(plan.solve_ms)
         self.plan_grids.append(grid)

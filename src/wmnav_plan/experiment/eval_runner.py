@@ -155,7 +155,7 @@ def row_key(row: dict[str, Any]) -> tuple[str, str]:
 ROW_KEYS = ("episode_id", "scene_id", "object_category", "success", "spl", "soft_spl", "distance_to_goal",
             "steps", "path_length", "collisions", "failure_cause", "vlm_calls", "parse_failures",
             "success_lenient", "spl_lenient", "geodesic_distance", "stopped", "tokens_in", "tokens_out",
-            "ekf_pos_rmse_m", "sim_time_s", "error", "moves", "turn_backs", "oscillation")
+            "ekf_pos_rmse_m", "sim_time_s", "error", "moves", "turn_backs", "oscillation", "fallbacks")
 """Metrics of sim_episode copied into each row (plus seed, wall_s and step_timing)."""
 
 
@@ -166,7 +166,7 @@ def _error_row(ep, seed: int, error: str, wall_s: float) -> dict[str, Any]:
             "parse_failures": 0, "success_lenient": False, "spl_lenient": 0.0,
             "geodesic_distance": ep.geodesic_distance, "stopped": False, "tokens_in": 0, "tokens_out": 0,
             "ekf_pos_rmse_m": None, "sim_time_s": 0.0, "error": error, "moves": 0, "turn_backs": 0,
-            "oscillation": None, "seed": seed, "wall_s": wall_s, "step_timing": {}}
+            "oscillation": None, "fallbacks": {}, "seed": seed, "wall_s": wall_s, "step_timing": {}}
 
 
 # -- Ctrl-C: never between receiving a finished episode and storing it ------------------------

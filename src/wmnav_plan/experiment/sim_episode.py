@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from wmnav_plan.control.drive import ExecutionOutcome
+from wmnav_plan.control.drive import ExecutionOutcome, fallback_counts
 from wmnav_plan.eval.oscillation import oscillation
 from wmnav_plan.interfaces import Agent, Pose2D
 from wmnav_plan.policy.records import StepRecord
@@ -147,5 +147,6 @@ def run_sim_episode(spec: EpisodeSpec, agent: Agent, env, stack_config: StackCon
         "ekf_pos_rmse_m": float(np.sqrt(np.mean(err**2))) if len(err) else math.nan,
         "sim_time_s": float(env.time), "wall_s": trace.wall_s, "error": trace.error,
         "moves": osc["moves"], "turn_backs": osc["turn_backs"], "oscillation": osc["oscillation"],
+        "fallbacks": fallback_counts(stack.reports),
     }
     return SimEpisodeResult(spec, trace, stack, metrics, tp, ep, env.contact_count)

@@ -235,6 +235,7 @@ class OccupancyMap(Gridded):
         # Inflated iff a cell centre is within radius + half a cell of an occupied centre,
         # i.e. the same test as NavGrid's "navigable" (distance to the cell edge > radius).
         self._kernel = _disc_kernel(cfg.inflation_radius / cfg.resolution + 0.5)
+        self._margin = cfg.inflation_margin  # see set_inflation_margin
         self._foot = _disc_offsets(cfg.robot_radius / cfg.resolution)
         self.n_views = 0
         """Views integrated so far."""
@@ -277,9 +278,27 @@ class OccupancyMap(Gridded):
 
     @property
     def inflated(self) -> np.ndarray:
-        """bool (H, W): cell centre within inflation_radius + half a cell of an occupied cell
-        centre, i.e. NavGrid's "not navigable" test (live array)."""
+        """bool (H, W): cell centre within robot_radius + inflation_margin (the current one)
+        + half a cell of an occupied cell centre, i.e. NavGrid's "not navigable" test (live
+        array)."""
         return self._inflated
+
+    @property
+    def inflation_margin(self) -> float:
+        """The margin the inflated layer uses now, metres: the config's, unless
+        set_inflation_margin changed it."""
+        return self._margin
+
+    def set_inflation_margin(self, margin: float | None) -> None:
+        """Inflate by robot_radius + `margin` from now on (None: the config's
+        inflation_margin again); the inflated layer is derived anew at its next read."""
+        m = self.config.inflation_margin if margin is None else float(margin)
+        if m < 0:
+            raise ValueError(f"inflation margin must be >= 0, got {m}")
+        if m != self._margin:
+            self._margin = m
+            self._kernel = _disc_kernel((self.config.robot_radius + m) / self.resolution + 0.5)
+            self._stale = self._stale or self._logodds.size > 0
 
     @property
     def presumed(self) -> np.ndarray:

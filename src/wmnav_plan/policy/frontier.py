@@ -146,3 +146,27 @@ def frontier_sectors(occ: OccupancyMap, x: float, y: float, yaw: float, headings
         k = int(np.argmin(np.abs([wrap_angle(t - bearing) for t in heads])))
         out[k] = max(out[k], value)
     return out
+
+
+def frontier_reachable(occ: OccupancyMap, x: float, y: float, min_size: int,
+                       blind_radius: float = BLIND_RADIUS) -> bool | None:
+    """Whether a frontier group of at least min_size cells lies in the robot's connected
+    part of reach_mask (the paths nearest_frontier allows) from world (x, y); None when the
+    map has no such group at all (nothing is left to explore, or no view yet)."""
+    if occ.state.size == 0:
+        return None
+    labels, n = ndimage.label(frontier_mask(occ), structure=np.ones((3, 3), int))
+    if n == 0:
+        return None
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    big = sizes >= min_size
+    big[0] = False
+    if not big.any():
+        return None
+    i0, j0 = occ.to_cell(x, y)
+    h, w = occ.shape
+    if not (0 <= i0 < h and 0 <= j0 < w):
+        return True  # off the map: the map cannot tell, so it does not count as enclosed
+    parts, _ = ndimage.label(reach_mask(occ, i0, j0, blind_radius), structure=np.ones((3, 3), int))
+    mine = parts == parts[i0, j0]
+    return bool(np.any(big[labels[mine]]))

@@ -21,6 +21,8 @@ from wmnav_plan.estimation.ekf import EKFConfig, PoseEKF
 from wmnav_plan.interfaces import Panorama, Pose2D, Robot, RobotInterrupted, StepResult
 from wmnav_plan.perception.occupancy import OccupancyConfig, OccupancyMap
 
+from .frontier import frontier_reachable
+
 EXECUTORS = ("optimising", "naive")
 
 
@@ -38,10 +40,26 @@ class StackConfig:
     """Initial position uncertainty when the EKF starts from a known start pose, metres."""
     initial_std_yaw: float = math.radians(3.0)
     """Initial heading uncertainty, radians."""
+    enclosed_margin: float | None = 0.03
+    """When, after a panorama, the robot can reach no frontier group of enclosed_min_cells
+    on the map inflated as configured (OccupancyConfig.inflation_margin) while the map has
+    one elsewhere, the map is inflated by the robot's radius + this instead, for every reader
+    (the executor's planning, the agents' frontiers and reachability), until a frontier is
+    reachable again at the configured margin; executions meanwhile count the fallback
+    "enclosed" (None = never). The map places walls and furniture up to a cell or two nearer
+    than they are, so a passage the robot fits through can close on the inflated map and
+    leave it a pocket: generated episode 30 (a dining room's table and chairs 0.72 m from a
+    wall, the only way to the TV) went back and forth inside one for 34 steps while moving,
+    where the executor's squeeze_stall (the robot not moving) never triggers."""
+    enclosed_min_cells: int = 20
+    """See enclosed_margin: smaller frontier groups (a gap behind furniture) do not count,
+    cells."""
 
     def __post_init__(self) -> None:
         if self.executor not in EXECUTORS:
             raise ValueError(f"executor must be one of {EXECUTORS}, got {self.executor!r}")
+        if self.enclosed_margin is not None and self.enclosed_margin < 0:
+            raise ValueError(f"enclosed_margin must be >= 0 or None, got {self.enclosed_margin}")
 
     def build(self, robot: Robot, first: StepResult, start_guess: Pose2D | None = None,
               on_tick: Callable[[StepResult], None] | None = None, driver_cls: type[Driver] = Driver,
@@ -63,7 +81,8 @@ class StackConfig:
             executor = optimising_cls(driver, occ, self.execution)
         else:
             executor = NaiveExecutor(driver, self.naive)
-        return NavStack(robot, ekf, occ, driver, executor)
+        return NavStack(robot, ekf, occ, driver, executor, enclosed_margin=self.enclosed_margin,
+                        enclosed_min_cells=self.enclosed_min_cells)
 
 
 @dataclass
@@ -77,6 +96,10 @@ class NavStack:
     """Every execution so far, in order."""
     on_observe: Callable[[Panorama], None] | None = None
     """Called with every panorama observed (for logs and pictures)."""
+    enclosed_margin: float | None = None
+    """See StackConfig.enclosed_margin."""
+    enclosed_min_cells: int = 20
+    """See StackConfig.enclosed_min_cells."""
 
     @property
     def pose(self) -> Pose2D:
@@ -87,6 +110,7 @@ class NavStack:
         pose = self.ekf.pose
         for view in pano.views:
             self.occupancy.integrate(view, pose)
+        self.update_enclosed()
         if self.on_observe is not None:
             self.on_observe(pano)
         return pano
@@ -109,9 +133,27 @@ class NavStack:
         except RobotInterrupted as e:
             rep = ExecutionReport(kind, action, start if turn else action.goal_from(self.pose),
                                   reason=ExecutionOutcome.INTERRUPTED, detail=str(e))
+        if self.enclosed:
+            rep.count_fallback("enclosed")
         self.reports.append(rep)
         self.executor.action_ended(start, (self.pose.x, self.pose.y))
         return rep
+
+    @property
+    def enclosed(self) -> bool:
+        """Whether the map is inflated by enclosed_margin now (see StackConfig.enclosed_margin)."""
+        occ = self.occupancy
+        return occ.inflation_margin != occ.config.inflation_margin
+
+    def update_enclosed(self) -> None:
+        """Inflate the map by enclosed_margin when the robot is enclosed, by the configured
+        margin otherwise (see StackConfig.enclosed_margin); observe() calls it."""
+        if self.enclosed_margin is None:
+            return
+        occ, p = self.occupancy, self.pose
+        occ.set_inflation_margin(None)
+        if frontier_reachable(occ, p.x, p.y, self.enclosed_min_cells) is False:
+            occ.set_inflation_margin(self.enclosed_margin)
 
     def reachable(self, points) -> np.ndarray:
         """bool (N,): which world points (N, 2) the executor can plan to from the pose
