@@ -80,6 +80,10 @@ def test_metrics_match_hand_computed_spl(serial, dataset):
     assert sum(c["n_episodes"] for c in res["per_category"].values()) == n
     assert sum(c["count"] for c in res["failure_causes"].values()) == n - sum(r["success"] for r in rows)
     assert res["vlm"]["calls"] == sum(r["vlm_calls"] for r in rows)
+    for name, f in res["fallbacks"].items():  # the executions' counted fallbacks, summed
+        assert f["total"] == sum(r["fallbacks"].get(name, 0) for r in rows)
+        assert f["episodes"] == sum(name in r["fallbacks"] for r in rows)
+    assert all(isinstance(k, int) for r in rows for k in r["fallbacks"].values())
     assert set(res["timing"]["step_median_s"]) >= {"observe", "execute"}
     assert res["config"]["experiment"]["agent"]["name"] == "wmnav" and res["config"]["wmnav"]["memory"] == "cvm"
     assert "Habitat" in res["rules"]["success"] and "WMNav" in res["rules"]["success_lenient"]
@@ -219,7 +223,9 @@ def test_aggregate_intervals_and_causes():
         {"episode_id": "3", "object_category": "chair", "success": False, "spl": 0.0, "soft_spl": 0.0,
          "distance_to_goal": math.inf, "steps": 1, "path_length": 0.0, "failure_cause": "stuck"},
     ]
+    rows[0]["fallbacks"], rows[1]["fallbacks"] = {"trajopt": 2, "enclosed": 1}, {"trajopt": 1}
     res = aggregate(rows)
+    assert res["fallbacks"] == {"enclosed": {"total": 1, "episodes": 1}, "trajopt": {"total": 3, "episodes": 2}}
     assert res["success"]["mean"] == pytest.approx(1 / 3)
     assert res["per_category"]["bed"]["spl"]["mean"] == pytest.approx(0.25)
     assert res["per_category"]["chair"]["n_episodes"] == 1

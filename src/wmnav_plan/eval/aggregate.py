@@ -169,10 +169,23 @@ def oscillation_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def fallback_summary(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """Per executor fallback name (the rows' "fallbacks"): {"total": times counted,
+    "episodes": episodes that counted it}, names sorted. Rows without the field (older runs)
+    add nothing."""
+    out: dict[str, dict[str, int]] = {}
+    for r in rows:
+        for name, k in (r.get("fallbacks") or {}).items():
+            s = out.setdefault(name, {"total": 0, "episodes": 0})
+            s["total"] += int(k)
+            s["episodes"] += int(k) > 0
+    return dict(sorted(out.items()))
+
+
 def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Results of a set of episodes (see module docstring): core metrics with intervals,
     per_category, failure_causes, vlm, collisions, oscillation, false_positive_stops, steps,
-    path_length and timing."""
+    path_length, fallbacks and timing."""
     rows = sort_rows(rows)
     n = len(rows)
     out = _core(rows)
@@ -192,6 +205,7 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     out["false_positive_stops"] = rate([r.get("failure_cause") == "false_positive_stop" for r in rows])
     out["steps"] = mean([r["steps"] for r in rows], 0.0)
     out["path_length"] = mean([r["path_length"] for r in rows], 0.0)
+    out["fallbacks"] = fallback_summary(rows)
     out["errors"] = int(sum(1 for r in rows if r.get("error")))
     out["timing"] = timing(rows)
     out["rules"] = dict(RULES)
