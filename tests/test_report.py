@@ -82,3 +82,22 @@ def test_bad_directories(tmp_path, capsys, what):
     assert main(["report", str(d)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("wmnav-plan report: ")
+
+
+def test_later_runs_are_compared_with_the_first_episode_by_episode(tmp_path, capsys):
+    """Episodes 0-3 in both runs (b has no episode 4): b won episode 1 and lost episode 2;
+    the fallbacks are summed per run."""
+    a = fake_eval(tmp_path / "a", [True, False, True, True, False])
+    b = fake_eval(tmp_path / "b", [True, True, False, True])
+    rows = [json.loads(ln) for ln in (b / "episodes.jsonl").read_text().splitlines()]
+    rows[1]["fallbacks"], rows[3]["fallbacks"] = {"enclosed": 2}, {"enclosed": 1, "trajopt": 1}
+    (b / "episodes.jsonl").write_bytes(b"".join(dumps_row(r) for r in rows))
+    (b / "results.json").write_text(json.dumps({"complete": True, "episodes": rows}))
+    assert main(["report", str(a), str(b)]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if ln.startswith("- b:"))
+    assert line == "- b: 4 episodes in both, 1 won, 1 lost; won 1 (never_saw_goal); lost 2 (never_saw_goal)"
+    lines = {ln.split("  ")[0]: ln for ln in out.splitlines()}
+    assert lines["fallback: enclosed"].split()[2:] == ["0", "3", "in", "2", "ep."]
+    assert main(["report", str(a)]) == 0
+    assert "Episode by episode" not in capsys.readouterr().out

@@ -4,9 +4,11 @@
 
 Per run: SR (Habitat's rule), SPL, soft SPL, distance to goal, WMNav's lenient SR, with 95%
 intervals (Wilson for rates, Student t for means), per goal category, failure causes, VLM
-calls and collisions. The numbers are recomputed from each run's episodes.jsonl (restricted
-to the episodes of its results.json when that is complete); a run without complete results
-(killed, interrupted) is marked "partial".
+calls, collisions and the executions' fallbacks. The numbers are recomputed from each run's
+episodes.jsonl (restricted to the episodes of its results.json when that is complete); a run
+without complete results (killed, interrupted) is marked "partial". With two runs or more,
+each later run is compared with the first episode by episode, over the episodes both ran:
+the ones it won (success where the first failed) and lost, with the failure cause.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +40,8 @@ class Run:
     results: dict[str, Any]
     """eval.aggregate of its episodes."""
     partial: bool
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    """The episodes' rows the results were computed from."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -73,7 +77,7 @@ def load_run(d: Path) -> Run:
         agent = ag.get("name", "?") + (f" {ag.get('preset')}" if ag.get("name") == "wmnav" else "")
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         pass
-    return Run(d.name or str(d), agent, aggregate(rows), partial)
+    return Run(d.name or str(d), agent, aggregate(rows), partial, rows)
 
 
 def _ci(m: dict[str, Any], digits: int = 3) -> str:
@@ -123,7 +127,39 @@ def table(runs: list[Run]) -> list[list[str]]:
             f = r.results["failure_causes"].get(c)
             vals.append(f"{f['count']} ({100 * f['fraction']:.0f}%)" if f else "0")
         rows.append([f"failure: {c}"] + vals)
+    for name in sorted({f for r in runs for f in r.results.get("fallbacks", {})}):
+        vals = []
+        for r in runs:
+            f = r.results["fallbacks"].get(name)
+            vals.append(f"{f['total']} in {f['episodes']} ep." if f else "0")
+        rows.append([f"fallback: {name}"] + vals)
     return rows
+
+
+def _key(row: dict[str, Any]) -> tuple[str, str]:
+    return str(row["episode_id"]), str(row.get("job", ""))
+
+
+def paired(runs: list[Run]) -> list[str]:
+    """Lines comparing each run after the first with the first, over the episodes both ran:
+    how many, the ones won (success here, not there) and lost, with the failure cause."""
+    if len(runs) < 2:
+        return []
+    base = {_key(r): r for r in runs[0].rows}
+    out = [f"Episode by episode against {runs[0].label}:"]
+    for run in runs[1:]:
+        mine = {_key(r): r for r in run.rows}
+        both = sorted(set(base) & set(mine), key=lambda k: (int(k[0]) if k[0].isdigit() else 0, k))
+        won = [k for k in both if mine[k]["success"] and not base[k]["success"]]
+        lost = [k for k in both if base[k]["success"] and not mine[k]["success"]]
+
+        def names(keys, rows):
+            return ", ".join(k[0] + (f"/{k[1]}" if k[1] else "") + (f" ({rows[k].get('failure_cause') or '-'})"
+                                                                    if rows is not None else "") for k in keys)
+
+        out.append(f"- {run.label}: {len(both)} episodes in both, {len(won)} won, {len(lost)} lost"
+                   + (f"; won {names(won, base)}" if won else "") + (f"; lost {names(lost, mine)}" if lost else ""))
+    return out
 
 
 def render_text(rows: list[list[str]]) -> str:
@@ -148,8 +184,15 @@ NOTE = ("SR: Habitat's rule (stop called within 0.1 m of the goal region, i.e. a
 
 def run(args: argparse.Namespace) -> int:
     runs = [load_run(d) for d in args.dirs]
+    if len({r.label for r in runs}) < len(runs):  # the same folder name twice: the paths tell them apart
+        for r, d in zip(runs, args.dirs):
+            r.label = str(d)
     rows = table(runs)
     print(render_markdown(rows) if args.markdown else render_text(rows))
     print()
+    for line in paired(runs):
+        print(line)
+    if len(runs) > 1:
+        print()
     print(NOTE)
     return 0
