@@ -512,3 +512,23 @@ def test_an_approach_to_a_target_seen_from_afar_ends_where_it_can_be_looked_at(h
     else:
         assert abs(end[1] - OY) > 0.5  # beside the tall one
     assert reachable_look(mem, pose, occ, _at(0.3, 0.0)) is None  # a reachable end stays
+
+
+def test_a_tv_on_a_wall_seen_along_the_wall_is_not_in_sight_from_behind_the_wall():
+    """ProcTHOR 41's numbers: a TV on a bedroom's west wall (x = 7.72), seen from 2 m south of
+    it in the bedroom, looking along the wall; its span (the visible width) runs along the
+    wall. From the kitchen west of the wall, 0.7 m from its point and within 90 degrees of
+    the sighting's direction, it is behind the span's line: not in sight. From the bedroom
+    in front of it, it is; and without the span's robot position no side is known."""
+    occ = OccupancyMap.from_layout(np.zeros((200, 200), np.int8), (3.0, 3.0))  # nothing mapped in the way
+    point, seen_from, span = (7.88, 6.64), (7.94, 4.68), ((7.938, 7.709), (7.859, 6.639))
+    mem = GoalMemory()
+    mem.add(point, 0, seen_from=seen_from, blind_range=1.5, span=span)
+    kitchen = (7.26, 6.34)
+    assert (kitchen[0] - point[0]) * (seen_from[0] - point[0]) + (kitchen[1] - point[1]) * (seen_from[1] - point[1]) > 0
+    assert not target_in_sight(mem, occ, *kitchen)
+    assert target_in_sight(mem, occ, 8.6, 6.5)  # in the bedroom, facing it
+    assert target_in_sight(mem, occ, 7.90, 6.2)  # on the span's line, within the tolerance
+    unknown = GoalMemory()
+    unknown.add(point, 0, blind_range=1.5, span=span)
+    assert target_in_sight(unknown, occ, *kitchen)

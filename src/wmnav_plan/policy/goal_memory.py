@@ -92,6 +92,13 @@ class GoalMemoryConfig:
     """Line of sight: only occupied cells whose highest seen point reaches this height block
     it (walls, tall furniture), metres: the camera at 0.88 m sees over a TV stand or a bed to
     the object on or behind it. Beyond the paper (which has no line-of-sight rule)."""
+    span_side_tolerance: float = 0.1
+    """Line of sight: a place more than this beyond the line of every span of the target
+    (GoalCluster.spans: the visible width of a flat object on a wall), on the other side from
+    where the robot saw it, is behind the object, metres. The test on the direction to the
+    sightings' robot positions alone let a TV on a bedroom wall, seen along the wall from
+    the bedroom, count as in sight from the kitchen behind that wall, 0.7 m from its point
+    (ProcTHOR 41: a false-positive stop for f and for frontier)."""
     sight_halfwidth: float = 0.2
     """Line of sight is a band: the segment and its two parallels this far either side must
     all be clear, metres (at most the occupancy map's inflation radius, so the band never
@@ -137,6 +144,8 @@ class GoalCluster:
     from close by, where a span adds nothing but the risk of what stands beside it in the box
     (a bed's span reached the wall beside the window it was seen through, ProcTHOR 20: a
     false stop outside the bed's room)."""
+    span_from: list[tuple[float, float] | None] = field(default_factory=list)
+    """Where the robot stood at the sighting of each span (None: not said), metres."""
 
     @property
     def best_range(self) -> float:
@@ -202,6 +211,7 @@ class GoalMemory:
         best.blind_range = max(best.blind_range, float(blind_range))
         if span is not None and blind_range > 0.0:
             best.spans.append(((float(span[0][0]), float(span[0][1])), (float(span[1][0]), float(span[1][1]))))
+            best.span_from.append(None if seen_from is None else (float(seen_from[0]), float(seen_from[1])))
         return best
 
     def look_distance(self, cluster: GoalCluster) -> float:
@@ -476,7 +486,8 @@ def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float,
     (x, y) lies on a side of that part it was seen from (less than 90 degrees off the
     direction to one of its sightings' robot positions: the line of sight's last
     los_clearance metres are not checked, and a flat object on a wall, its point on the
-    wall, would otherwise count as seen through the wall from behind), and `line_of_sight`
+    wall, would otherwise count as seen through the wall from behind), not behind the line
+    of its spans (`behind_spans`, span_side_tolerance), and `line_of_sight`
     over low furniture (obstacles below `sight_height`, default the config's) holds on the
     segment to that part and on its parallels sight_halfwidth either side. False without a
     target."""
@@ -487,12 +498,31 @@ def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float,
     gx, gy = t.point if at is None else at
     if t.seen_from and not any((x - gx) * (sx - gx) + (y - gy) * (sy - gy) > 0.0 for sx, sy in t.seen_from):
         return False  # behind it: a TV on a wall seen from the next room, through the wall
+    if behind_spans(t, x, y, cfg.span_side_tolerance):
+        return False
     blocked = blocked_on(occupancy, cfg.sight_height if sight_height is None else sight_height)
     d = math.hypot(gx - x, gy - y)
     nx, ny = ((y - gy) / d, (gx - x) / d) if d > 1e-9 else (0.0, 0.0)
     return all(line_of_sight(blocked, x + s * nx, y + s * ny, gx + s * nx, gy + s * ny, cfg.los_clearance,
                              0.5 * occupancy.resolution)
                for s in (0.0, cfg.sight_halfwidth, -cfg.sight_halfwidth))
+
+
+def behind_spans(cluster: GoalCluster, x: float, y: float, tolerance: float) -> bool:
+    """Whether world (x, y) lies more than `tolerance` beyond the line of every span of the
+    cluster whose robot position is known, on the side away from that position (False
+    without such a span)."""
+    sides = []
+    for ((ax, ay), (bx, by)), f in zip(cluster.spans, cluster.span_from):
+        n = math.hypot(bx - ax, by - ay)
+        if f is None or n < 1e-6:
+            continue
+        seen = ((bx - ax) * (f[1] - ay) - (by - ay) * (f[0] - ax)) / n  # signed distance of the robot then
+        here = ((bx - ax) * (y - ay) - (by - ay) * (x - ax)) / n
+        if abs(seen) < 1e-6:
+            continue
+        sides.append(here * math.copysign(1.0, seen) < -tolerance)
+    return bool(sides) and all(sides)
 
 
 def blocked_on(occupancy, min_height: float = -np.inf):
