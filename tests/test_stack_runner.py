@@ -338,3 +338,5 @@ def test_enclosed_by_the_inflation_the_map_is_inflated_less_and_only_the_plan_th
     assert not never.enclosed and not never.reachable([(2.5, 0.0)])[0]
     with pytest.raises(ValueError, match="enclosed_margin"):
         StackConfig(enclosed_margin=-0.1)
+    with pytest.raises(ValueError, match="enclosed_min_cells"):
+        StackConfig(enclosed_min_cells=0)

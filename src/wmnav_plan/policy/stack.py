@@ -60,6 +60,8 @@ class StackConfig:
             raise ValueError(f"executor must be one of {EXECUTORS}, got {self.executor!r}")
         if self.enclosed_margin is not None and self.enclosed_margin < 0:
             raise ValueError(f"enclosed_margin must be >= 0 or None, got {self.enclosed_margin}")
+        if self.enclosed_min_cells < 1:
+            raise ValueError(f"enclosed_min_cells must be >= 1, got {self.enclosed_min_cells}")
 
     def build(self, robot: Robot, first: StepResult, start_guess: Pose2D | None = None,
               on_tick: Callable[[StepResult], None] | None = None, driver_cls: type[Driver] = Driver,
