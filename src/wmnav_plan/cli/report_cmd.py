@@ -136,26 +136,22 @@ def table(runs: list[Run]) -> list[list[str]]:
     return rows
 
 
-def _key(row: dict[str, Any]) -> tuple[str, str]:
-    return str(row["episode_id"]), str(row.get("job", ""))
-
-
 def paired(runs: list[Run]) -> list[str]:
-    """Lines comparing each run after the first with the first, over the episodes both ran:
-    how many, the ones won (success here, not there) and lost, with the failure cause."""
+    """Lines comparing each run after the first with the first, over the episodes both ran
+    (by episode_id, unique in a run's rows: eval_store.read_rows): how many, the ones won
+    (success here, not there) and lost, with the failure cause."""
     if len(runs) < 2:
         return []
-    base = {_key(r): r for r in runs[0].rows}
+    base = {str(r["episode_id"]): r for r in runs[0].rows}
     out = [f"Episode by episode against {runs[0].label}:"]
     for run in runs[1:]:
-        mine = {_key(r): r for r in run.rows}
-        both = sorted(set(base) & set(mine), key=lambda k: (int(k[0]) if k[0].isdigit() else 0, k))
+        mine = {str(r["episode_id"]): r for r in run.rows}
+        both = sorted(set(base) & set(mine), key=lambda k: (int(k) if k.isdigit() else 0, k))
         won = [k for k in both if mine[k]["success"] and not base[k]["success"]]
         lost = [k for k in both if base[k]["success"] and not mine[k]["success"]]
 
         def names(keys, rows):
-            return ", ".join(k[0] + (f"/{k[1]}" if k[1] else "") + (f" ({rows[k].get('failure_cause') or '-'})"
-                                                                    if rows is not None else "") for k in keys)
+            return ", ".join(f"{k} ({rows[k].get('failure_cause') or '-'})" for k in keys)
 
         out.append(f"- {run.label}: {len(both)} episodes in both, {len(won)} won, {len(lost)} lost"
                    + (f"; won {names(won, base)}" if won else "") + (f"; lost {names(lost, mine)}" if lost else ""))

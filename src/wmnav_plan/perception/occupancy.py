@@ -234,7 +234,7 @@ class OccupancyMap(Gridded):
         self._stale = False  # the state and inflated layers lag the log-odds (see _state)
         # Inflated iff a cell centre is within radius + half a cell of an occupied centre,
         # i.e. the same test as NavGrid's "navigable" (distance to the cell edge > radius).
-        self._kernel = _disc_kernel(cfg.inflation_radius / cfg.resolution + 0.5)
+        self._kernel = self._inflation_kernel(cfg.inflation_margin)
         self._margin = cfg.inflation_margin  # see set_inflation_margin
         self._foot = _disc_offsets(cfg.robot_radius / cfg.resolution)
         self.n_views = 0
@@ -283,6 +283,10 @@ class OccupancyMap(Gridded):
         array)."""
         return self._inflated
 
+    def _inflation_kernel(self, margin: float) -> np.ndarray:
+        """The dilation kernel of the inflated layer for robot_radius + `margin`."""
+        return _disc_kernel((self.config.robot_radius + margin) / self.config.resolution + 0.5)
+
     @property
     def inflation_margin(self) -> float:
         """The margin the inflated layer uses now, metres: the config's, unless
@@ -297,7 +301,7 @@ class OccupancyMap(Gridded):
             raise ValueError(f"inflation margin must be >= 0, got {m}")
         if m != self._margin:
             self._margin = m
-            self._kernel = _disc_kernel((self.config.robot_radius + m) / self.resolution + 0.5)
+            self._kernel = self._inflation_kernel(m)
             self._stale = self._stale or self._logodds.size > 0
 
     @property
@@ -445,7 +449,7 @@ class OccupancyMap(Gridded):
         kernel, base = self._kernel, self._inflated
         occ = (self._state == OCCUPIED).astype(np.uint8) if margin is not None or edge > 0 else None
         if margin is not None:
-            kernel = _disc_kernel((self.config.robot_radius + margin) / self.resolution + 0.5)
+            kernel = self._inflation_kernel(margin)
             base = cv2.dilate(occ, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
         rim = self.presumed if presumed else np.zeros(self._state.shape, bool)
         if edge > 0:
