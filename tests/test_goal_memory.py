@@ -401,6 +401,46 @@ def test_reachable_end_without_a_target_a_map_or_the_robot_on_it_is_none():
     assert reachable_end(mem, touching, occ, _at(1.45, 0.0)) is not None
 
 
+def _stub_scene(sighted: bool = True):
+    """5 cm cells, x -1..3, y -1.5..1.5 (off the origin): the target at (1.5, 0), seen from
+    close by (1.2, 0); a tall stub (a stray mark) at x 1.15-1.20, y 0.15-0.25, beside the
+    straight approach's end (0.95, 0), which stays reachable (robot radius, no margin) but
+    sees the target only through the stub (the sight band is 0.2 m either side)."""
+    state = np.zeros((60, 80), np.int8)
+    state[33:35, 43:44] = 1
+    occ = OccupancyMap.from_layout(state, _at(-1.0, -1.5), OccupancyConfig(inflation_margin=0.0))
+    mem = GoalMemory(GoalMemoryConfig(sighted_end=sighted))
+    mem.add(_at(1.5, 0.0), 0, seen_from=_at(1.2, 0.0))
+    return occ, mem
+
+
+def test_a_final_approach_out_of_sight_of_the_target_ends_where_it_is_in_sight():
+    from wmnav_plan.policy.goal_memory import REACH_MARGIN, sighted_end
+
+    occ, mem = _stub_scene()
+    pose = Pose2D(*_at(0.0, 0.0), 0.0)
+    aim = _at(0.95, 0.0)
+    assert not occ.inflated[occ.to_cell(*aim)] and not target_in_sight(mem, occ, *aim)
+    end = sighted_end(mem, pose, occ, aim)
+    assert end is not None and end != pytest.approx(aim, abs=0.05)
+    assert not occ.inflated[occ.to_cell(*end)]
+    assert math.dist(end, _at(1.5, 0.0)) <= mem.config.stop_distance - REACH_MARGIN + 1e-9
+    assert target_in_sight(mem, occ, *end)
+    r, theta, _ = approach_move(mem, pose, occ)
+    assert (pose.x + r * math.cos(theta), pose.y + r * math.sin(theta)) == pytest.approx(end)
+    # standing within approach_gap, out of sight: a move to the sighted place, not none
+    close = Pose2D(*_at(1.05, 0.05), 0.0)
+    assert not target_in_sight(mem, occ, close.x, close.y)
+    r, theta, _ = approach_move(mem, close, occ)
+    assert r > 0.0 and target_in_sight(mem, occ, close.x + r * math.cos(theta), close.y + r * math.sin(theta))
+    # an end in sight needs no other place; with the rule off the straight approach stands
+    assert sighted_end(mem, pose, occ, _at(0.95, -0.3)) is None
+    off, mem_off = _stub_scene(sighted=False)
+    r, theta, _ = approach_move(mem_off, pose, off)
+    assert (r, theta) == pytest.approx((0.95, 0.0))
+    assert approach_move(mem_off, close, off)[0] == 0.0
+
+
 def test_a_span_brings_the_object_within_stop_distance_from_beside_its_end():
     """A TV 1.4 m wide high on a wall (x = 0), located at its middle (y = 0); the robot beside its
     end at (0.45, 0.9): 1.0 m from the located point (outside the stop distance), 0.47 m

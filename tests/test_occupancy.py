@@ -334,6 +334,42 @@ def test_free_views_clear_a_removed_obstacle_but_not_an_overhang():
     assert occupied[0.35] > 0.9 and occupied[0.0] < 0.8, occupied
 
 
+def test_a_close_view_overrules_many_views_from_afar_with_far_weight():
+    """Views from 4.3 m away mark a box's front free (it was not there) or occupied (it was,
+    and is gone). One close view (1.0 m) must then win: with far_weight the far views take a
+    cell only to far_weight-scaled clamps; with every view counted the same (1.0) they
+    saturate it and the close view does not flip it."""
+    box = (1.5, -0.2, 1.8, 0.2, 0.6)
+    front = [(1.52, y) for y in np.arange(-0.1, 0.15, 0.05)]
+    far, near = Pose2D(-2.8, 0.0, 0.0), Pose2D(0.5, 0.0, 0.0)
+
+    def appeared(weight: float) -> list[int]:
+        m = omap(far_weight=weight)
+        for _ in range(12):
+            m.integrate(view_of(Scene(None, []), SMALL, far), far)
+        assert all(_state_at(m, *c) == FREE for c in front)
+        m.integrate(view_of(Scene(None, [box]), SMALL, near), near)
+        return [_state_at(m, *c) for c in front]
+
+    def removed(weight: float) -> list[int]:
+        m = omap(far_weight=weight)
+        for _ in range(12):
+            m.integrate(view_of(Scene(None, [box]), SMALL, far), far)
+        assert all(_state_at(m, *c) == OCCUPIED for c in front)
+        for _ in range(4):
+            m.integrate(view_of(Scene(None, []), SMALL, near), near)
+        return [_state_at(m, *c) for c in front]
+
+    assert all(s == OCCUPIED for s in appeared(0.3))
+    assert all(s == FREE for s in appeared(1.0))
+    assert all(s == FREE for s in removed(0.3))
+    assert all(s == OCCUPIED for s in removed(1.0))
+    with pytest.raises(ValueError):
+        omap(far_weight=0.0)
+    with pytest.raises(ValueError):
+        omap(near_range=-1.0)
+
+
 def test_floor_rays_under_a_table_do_not_erase_its_top():
     """Seen once from the side, then only from where a hanging curtain hides the top but not
     the floor under it: the top stays, unless clear_tolerance lets any ray clear it."""

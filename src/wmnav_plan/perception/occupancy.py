@@ -101,6 +101,21 @@ class OccupancyConfig:
     """Log-odds added per view that sees a cell as an obstacle."""
     miss_logodds: float = -0.4
     """Log-odds added per view that sees a cell only as free."""
+    far_weight: float = 1.0
+    """Least weight w of the evidence of a cell: w = near_range / r for a cell r metres from
+    the camera beyond near_range (the offset a heading error of the pose estimate gives a
+    point grows with r), 1 within it, never below far_weight (1.0 = every cell counts the
+    same; 0.3 = near_range / max_range with the defaults). A view adds w x
+    hit_logodds (w x miss_logodds) to a cell, but takes it no further than w x logodds_max
+    (w x logodds_min): views from afar alone leave a cell only weakly occupied or free,
+    and one close view overrules them. The pose estimate's heading error moves a point r
+    metres out by r x that error: 3.5 degrees put a sofa front 4.6 m away 0.15 m too far
+    back, the views from afar marked the true front free at the lower clamp, and the one
+    close view that saw it could not make it occupied again (the robot hit that corner;
+    ProcTHOR h0014, episode 13 of the seed-1 episodes)."""
+    near_range: float = 1.5
+    """Evidence within this horizontal distance of the camera has full weight (see
+    far_weight), metres."""
     logodds_min: float = -2.0
     """Lower clamp of the log-odds."""
     logodds_max: float = 3.5
@@ -221,7 +236,8 @@ class OccupancyMap(Gridded):
         self.config = config or OccupancyConfig()
         cfg = self.config
         if (cfg.resolution <= 0 or cfg.stride < 0 or cfg.ray_spacing <= 0 or cfg.max_range <= 0 or cfg.explored_rays < 1
-                or (cfg.near_keep is not None and not cfg.near_keep > 0)):
+                or (cfg.near_keep is not None and not cfg.near_keep > 0) or not 0.0 < cfg.far_weight <= 1.0
+                or cfg.near_range < 0):
             raise ValueError(f"invalid OccupancyConfig: {cfg}")
         self._frame: GridFrame | None = None
         self._logodds, self._state_arr = np.zeros((0, 0), np.float32), np.zeros((0, 0), np.int8)
@@ -547,8 +563,14 @@ class OccupancyMap(Gridded):
         if cfg.below_frame > 0:
             self._presume_below_frame(dx, dy, z, r, obstacle, pts.v[ok] // st, pts.u[ok] // st, grid,
                                       max(1, round(view.spec.fx * math.radians(3.0) / st)), cam)
-        lo[occ] += cfg.hit_logodds
-        lo[free] += cfg.miss_logodds
+        if cfg.far_weight < 1.0:
+            w = self._range_weight(occ, cam)
+            lo[occ] = np.maximum(lo[occ], np.minimum(lo[occ] + cfg.hit_logodds * w, cfg.logodds_max * w))
+            w = self._range_weight(free, cam)
+            lo[free] = np.minimum(lo[free], np.maximum(lo[free] + cfg.miss_logodds * w, cfg.logodds_min * w))
+        else:
+            lo[occ] += cfg.hit_logodds
+            lo[free] += cfg.miss_logodds
         np.clip(lo, cfg.logodds_min, cfg.logodds_max, out=lo)
         self._zmin[lo <= 0] = np.inf
         self._ztop[lo <= 0] = -np.inf
@@ -562,6 +584,15 @@ class OccupancyMap(Gridded):
                               pose.yaw + view.yaw_offset, view.spec.hfov_deg)
         self._stale = True
         self.n_views += 1
+
+    def _range_weight(self, mask: np.ndarray, cam: np.ndarray) -> np.ndarray:
+        """(n,) the evidence weight (see OccupancyConfig.far_weight) of the cells of `mask`, in
+        the order lo[mask] takes them, for a camera at world `cam`."""
+        cfg = self.config
+        i, j = np.nonzero(mask)
+        x0, y0 = self.origin
+        r = np.hypot(x0 + (j + 0.5) * cfg.resolution - cam[0], y0 + (i + 0.5) * cfg.resolution - cam[1])
+        return np.clip(cfg.near_range / np.maximum(r, 1e-9), cfg.far_weight, 1.0)
 
     def _add_near_marks(self, pts_world: np.ndarray, cam: np.ndarray, pose: Pose2D) -> np.ndarray:
         """Keep this view's near marks (see near_keep): the cells with min_obstacle_points of

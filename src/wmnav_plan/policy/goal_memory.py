@@ -99,6 +99,10 @@ class GoalMemoryConfig:
     sightings' robot positions alone let a TV on a bedroom wall, seen along the wall from
     the bedroom, count as in sight from the kitchen behind that wall, 0.7 m from its point
     (ProcTHOR 41: a false-positive stop for f and for frontier)."""
+    sighted_end: bool = False
+    """A final approach whose end point is reachable but out of sight of the target goes to
+    the nearest reachable place with the target in sight instead (`sighted_end`; beyond the
+    paper)."""
     sight_halfwidth: float = 0.2
     """Line of sight is a band: the segment and its two parallels this far either side must
     all be clear, metres (at most the occupancy map's inflation radius, so the band never
@@ -344,7 +348,10 @@ def approach_move(memory: GoalMemory, pose: Pose2D, occupancy=None) -> tuple[flo
     reachable place nearest by path from which the target is within the stop distance and in
     sight (`reachable_end`), if there is one; an approach to a target seen only from afar
     whose end point cannot be reached ends at the nearest reachable place from which it can
-    be looked at (`reachable_look`), if there is one."""
+    be looked at (`reachable_look`), if there is one. With the config's `sighted_end`, a
+    final approach whose end point can be reached but would not put the robot inside the
+    success region (the target out of sight from there) ends at the nearest reachable place
+    that would (`sighted_end`), also when the robot stands within approach_gap already."""
     t = memory.target
     if t is None:
         return None
@@ -356,9 +363,14 @@ def approach_move(memory: GoalMemory, pose: Pose2D, occupancy=None) -> tuple[flo
         r = max(0.0, d - max(memory.config.standoff, t.blind_range + memory.config.blind_margin))
     else:
         r = max(0.0, d - memory.config.approach_gap)
-    if occupancy is not None and r > 0.0:
+    if occupancy is not None and (r > 0.0 or (not far and memory.config.sighted_end)):
         aim = (pose.x + r * math.cos(pose.yaw + theta), pose.y + r * math.sin(pose.yaw + theta))
-        end = reachable_look(memory, pose, occupancy, aim) if far else reachable_end(memory, pose, occupancy, aim)
+        if far:
+            end = reachable_look(memory, pose, occupancy, aim)
+        else:
+            end = reachable_end(memory, pose, occupancy, aim) if r > 0.0 else None
+            if end is None and memory.config.sighted_end and _reachable_cells(memory, pose, occupancy, aim) is None:
+                end = sighted_end(memory, pose, occupancy, aim)
         if end is not None:
             r, theta = math.hypot(end[0] - pose.x, end[1] - pose.y), \
                 wrap_angle(math.atan2(end[1] - pose.y, end[0] - pose.x) - pose.yaw)
@@ -389,11 +401,11 @@ REACH_MARGIN = 0.1
 within its goal tolerance of the end point), metres."""
 
 
-def _reachable_cells(memory: GoalMemory, pose: Pose2D, occupancy, end: tuple[float, float]):
+def _reachable_cells(memory: GoalMemory, pose: Pose2D, occupancy, end: tuple[float, float] | None):
     """(xs, ys, path distances) of the cell centres reachable from the pose over the map's
     non-inflated cells (unknown counts as free, as in the executor's planning grid), within
     the target's distance + 4 m; None without a target or a map, with the robot off the map,
-    or when `end` (world x, y) is reachable itself."""
+    or when `end` (world x, y; None: no such check) is reachable itself."""
     t = memory.target
     if t is None or occupancy.state.size == 0:
         return None
@@ -405,9 +417,10 @@ def _reachable_cells(memory: GoalMemory, pose: Pose2D, occupancy, end: tuple[flo
     gx, gy = t.point
     reach = math.hypot(gx - pose.x, gy - pose.y) + 4.0
     dist, _ = cell_distances(free, occupancy.resolution, (i0, j0), limit=reach)
-    ie, je = occupancy.to_cell(*end)
-    if occupancy.in_bounds(ie, je) and np.isfinite(dist[ie, je]):
-        return None
+    if end is not None:
+        ie, je = occupancy.to_cell(*end)
+        if occupancy.in_bounds(ie, je) and np.isfinite(dist[ie, je]):
+            return None
     ii, jj = np.nonzero(np.isfinite(dist))
     xs, ys = occupancy.frame.centres(ii, jj)
     return xs, ys, dist[ii, jj]
@@ -422,8 +435,33 @@ def reachable_end(memory: GoalMemory, pose: Pose2D, occupancy,
     part in sight (`target_in_sight`). None when `end` is reachable, or nothing qualifies (the
     approach then goes as it was)."""
     cells = _reachable_cells(memory, pose, occupancy, end)
-    if cells is None:
+    return None if cells is None else _nearest_sighted(memory, occupancy, cells)
+
+
+def sighted_end(memory: GoalMemory, pose: Pose2D, occupancy,
+                end: tuple[float, float]) -> tuple[float, float] | None:
+    """Where the final approach to the target should end when from `end` (world x, y;
+    reachable) the target's nearest part is not within stop_distance - REACH_MARGIN and in
+    sight (`target_in_sight`), so that no stop could follow: the reachable place nearest by
+    path from which it is (as `reachable_end`). None when `end` will do, or nothing
+    qualifies. Beyond the paper: standing 0.5 m from an armchair, its line of sight crossing
+    a stray mark beside it, the robot took two approach moves of 0.13 m (the straight
+    approach's end, 0.55 m short of the chair) and gave the chair up (ProcTHOR h0041,
+    episode 35 of the seed-1 episodes)."""
+    t = memory.target
+    if t is None or occupancy.state.size == 0:
         return None
+    qx, qy = (float(v) for v in nearest_part(t, end[0], end[1]))
+    if (math.hypot(qx - end[0], qy - end[1]) <= memory.config.stop_distance - REACH_MARGIN
+            and target_in_sight(memory, occupancy, end[0], end[1], (qx, qy))):
+        return None
+    cells = _reachable_cells(memory, pose, occupancy, None)
+    return None if cells is None else _nearest_sighted(memory, occupancy, cells)
+
+
+def _nearest_sighted(memory: GoalMemory, occupancy, cells) -> tuple[float, float] | None:
+    """The first of `cells` (xs, ys, path distances), nearest by path, within stop_distance -
+    REACH_MARGIN of the target's nearest part with that part in sight; None if none is."""
     xs, ys, dist = cells
     t, cfg = memory.target, memory.config
     qx, qy = nearest_part(t, xs, ys)
