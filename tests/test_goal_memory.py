@@ -432,7 +432,10 @@ def test_a_final_approach_out_of_sight_of_the_target_ends_where_it_is_in_sight()
     close = Pose2D(*_at(1.05, 0.05), 0.0)
     assert not target_in_sight(mem, occ, close.x, close.y)
     r, theta, _ = approach_move(mem, close, occ)
-    assert r > 0.0 and target_in_sight(mem, occ, close.x + r * math.cos(theta), close.y + r * math.sin(theta))
+    assert r > 0.05 and target_in_sight(mem, occ, close.x + r * math.cos(theta), close.y + r * math.sin(theta))
+    # with a margin: ending up to 5 cm off the place chosen, the robot is still in sight
+    for dx, dy in ((0.05, 0.0), (-0.05, 0.0), (0.0, 0.05), (0.0, -0.05)):
+        assert target_in_sight(mem, occ, end[0] + dx, end[1] + dy)
     # an end in sight needs no other place; with the rule off the straight approach stands
     assert sighted_end(mem, pose, occ, _at(0.95, -0.3)) is None
     off, mem_off = _stub_scene(sighted=False)

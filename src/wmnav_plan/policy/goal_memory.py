@@ -103,6 +103,12 @@ class GoalMemoryConfig:
     """A final approach whose end point is reachable but out of sight of the target goes to
     the nearest reachable place with the target in sight instead (`sighted_end`; beyond the
     paper)."""
+    sighted_margin: float = 0.1
+    """sighted_end looks for a place in sight of the target also from this far from it
+    (along and across the line of sight), so that the robot, stopping within the executor's
+    tolerance of it, still is:
+    the nearest place in sight lies on the region's edge (a move of 1 cm there, shorter than
+    the tolerance, was "reached" without driving and left the target out of sight), metres."""
     sight_halfwidth: float = 0.2
     """Line of sight is a band: the segment and its two parallels this far either side must
     all be clear, metres (at most the occupancy map's inflation radius, so the band never
@@ -456,19 +462,37 @@ def sighted_end(memory: GoalMemory, pose: Pose2D, occupancy,
             and target_in_sight(memory, occupancy, end[0], end[1], (qx, qy))):
         return None
     cells = _reachable_cells(memory, pose, occupancy, None)
-    return None if cells is None else _nearest_sighted(memory, occupancy, cells)
+    return None if cells is None else _nearest_sighted(memory, occupancy, cells, memory.config.sighted_margin,
+                                                       (pose.x, pose.y))
 
 
-def _nearest_sighted(memory: GoalMemory, occupancy, cells) -> tuple[float, float] | None:
+def _nearest_sighted(memory: GoalMemory, occupancy, cells, margin: float = 0.0,
+                     away_from: tuple[float, float] | None = None) -> tuple[float, float] | None:
     """The first of `cells` (xs, ys, path distances), nearest by path, within stop_distance -
-    REACH_MARGIN of the target's nearest part with that part in sight; None if none is."""
+    REACH_MARGIN of the target's nearest part with that part in sight; with `margin` > 0,
+    in sight also from the four places `margin` metres from the cell centre along and
+    across the line of sight (and within the stop distance from them), and at least
+    `margin` from `away_from` (the robot, out of sight where it stands: the cell under it
+    can pass where the robot's own place does not, a sight line grazing one cell); None if
+    none is."""
     xs, ys, dist = cells
     t, cfg = memory.target, memory.config
     qx, qy = nearest_part(t, xs, ys)
     near = np.hypot(xs - qx, ys - qy) <= cfg.stop_distance - REACH_MARGIN
     for k in np.flatnonzero(near)[np.argsort(dist[near], kind="stable")]:
-        if target_in_sight(memory, occupancy, float(xs[k]), float(ys[k]), (float(qx[k]), float(qy[k]))):
-            return float(xs[k]), float(ys[k])
+        x, y, q = float(xs[k]), float(ys[k]), (float(qx[k]), float(qy[k]))
+        if margin > 0.0 and away_from is not None and math.hypot(x - away_from[0], y - away_from[1]) < margin:
+            continue
+        if not target_in_sight(memory, occupancy, x, y, q):
+            continue
+        if margin > 0.0:
+            d = math.hypot(q[0] - x, q[1] - y)
+            ux, uy = ((q[0] - x) / d, (q[1] - y) / d) if d > 1e-9 else (1.0, 0.0)
+            around = [(x + margin * a, y + margin * b) for a, b in ((ux, uy), (-ux, -uy), (-uy, ux), (uy, -ux))]
+            if not all(math.hypot(q[0] - ax, q[1] - ay) <= cfg.stop_distance
+                       and target_in_sight(memory, occupancy, ax, ay, q) for ax, ay in around):
+                continue
+        return x, y
     return None
 
 
