@@ -101,7 +101,7 @@ class OccupancyConfig:
     """Log-odds added per view that sees a cell as an obstacle."""
     miss_logodds: float = -0.4
     """Log-odds added per view that sees a cell only as free."""
-    far_weight: float = 1.0
+    far_weight: float = 0.3
     """Least weight w of the evidence of a cell: w = near_range / r for a cell r metres from
     the camera beyond near_range (the offset a heading error of the pose estimate gives a
     point grows with r), 1 within it, never below far_weight (1.0 = every cell counts the
@@ -112,7 +112,10 @@ class OccupancyConfig:
     metres out by r x that error: 3.5 degrees put a sofa front 4.6 m away 0.15 m too far
     back, the views from afar marked the true front free at the lower clamp, and the one
     close view that saw it could not make it occupied again (the robot hit that corner;
-    ProcTHOR h0014, episode 13 of the seed-1 episodes)."""
+    ProcTHOR h0014, episode 13 of the seed-1 episodes). With 0.3 (and sighted_end) against
+    1.0, preset f on the 113 benchmark episodes: 0.943 / 0.565 -> 0.962 / 0.58 (ProcTHOR,
+    a false stop fewer), 0.967 / 0.579 -> 0.967 / 0.56 (generated); on 53 + 40 more (seed 1)
+    0.925 -> 0.943 with 1 contact -> 0, and 1.00 -> 1.00; bench/results/f_frontier_*_far_weight."""
     near_range: float = 1.5
     """Evidence within this horizontal distance of the camera has full weight (see
     far_weight), metres."""

@@ -99,7 +99,7 @@ class GoalMemoryConfig:
     sightings' robot positions alone let a TV on a bedroom wall, seen along the wall from
     the bedroom, count as in sight from the kitchen behind that wall, 0.7 m from its point
     (ProcTHOR 41: a false-positive stop for f and for frontier)."""
-    sighted_end: bool = False
+    sighted_end: bool = True
     """A final approach whose end point is reachable but out of sight of the target goes to
     the nearest reachable place with the target in sight instead (`sighted_end`; beyond the
     paper)."""
