@@ -105,10 +105,10 @@ class GoalMemoryConfig:
     paper)."""
     sighted_margin: float = 0.1
     """sighted_end looks for a place in sight of the target also from this far from it
-    (along and across the line of sight), so that the robot, stopping within the executor's
-    tolerance of it, still is:
-    the nearest place in sight lies on the region's edge (a move of 1 cm there, shorter than
-    the tolerance, was "reached" without driving and left the target out of sight), metres."""
+    (along and across the line of sight), and this far from the robot at least, so that the
+    robot, stopping within the executor's tolerance of it, still is in sight: the nearest
+    place in sight lies on the region's edge (a move of 1 cm there, shorter than the
+    tolerance, was "reached" without driving and left the target out of sight), metres."""
     sight_halfwidth: float = 0.2
     """Line of sight is a band: the segment and its two parallels this far either side must
     all be clear, metres (at most the occupancy map's inflation radius, so the band never
