@@ -566,14 +566,11 @@ class OccupancyMap(Gridded):
         if cfg.below_frame > 0:
             self._presume_below_frame(dx, dy, z, r, obstacle, pts.v[ok] // st, pts.u[ok] // st, grid,
                                       max(1, round(view.spec.fx * math.radians(3.0) / st)), cam)
-        if cfg.far_weight < 1.0:
-            w = self._range_weight(occ, cam)
-            lo[occ] = np.maximum(lo[occ], np.minimum(lo[occ] + cfg.hit_logodds * w, cfg.logodds_max * w))
-            w = self._range_weight(free, cam)
-            lo[free] = np.minimum(lo[free], np.maximum(lo[free] + cfg.miss_logodds * w, cfg.logodds_min * w))
-        else:
-            lo[occ] += cfg.hit_logodds
-            lo[free] += cfg.miss_logodds
+        # with far_weight 1.0 (w = 1 everywhere) this is the plain clamped update
+        w = self._range_weight(occ, cam)
+        lo[occ] = np.maximum(lo[occ], np.minimum(lo[occ] + cfg.hit_logodds * w, cfg.logodds_max * w))
+        w = self._range_weight(free, cam)
+        lo[free] = np.minimum(lo[free], np.maximum(lo[free] + cfg.miss_logodds * w, cfg.logodds_min * w))
         np.clip(lo, cfg.logodds_min, cfg.logodds_max, out=lo)
         self._zmin[lo <= 0] = np.inf
         self._ztop[lo <= 0] = -np.inf

@@ -375,7 +375,7 @@ def approach_move(memory: GoalMemory, pose: Pose2D, occupancy=None) -> tuple[flo
             end = reachable_look(memory, pose, occupancy, aim)
         else:
             end = reachable_end(memory, pose, occupancy, aim) if r > 0.0 else None
-            if end is None and memory.config.sighted_end and _reachable_cells(memory, pose, occupancy, aim) is None:
+            if end is None and memory.config.sighted_end:
                 end = sighted_end(memory, pose, occupancy, aim)
         if end is not None:
             r, theta = math.hypot(end[0] - pose.x, end[1] - pose.y), \
@@ -407,11 +407,12 @@ REACH_MARGIN = 0.1
 within its goal tolerance of the end point), metres."""
 
 
-def _reachable_cells(memory: GoalMemory, pose: Pose2D, occupancy, end: tuple[float, float] | None):
+def _reachable_cells(memory: GoalMemory, pose: Pose2D, occupancy, end: tuple[float, float],
+                     end_reachable: bool = False):
     """(xs, ys, path distances) of the cell centres reachable from the pose over the map's
     non-inflated cells (unknown counts as free, as in the executor's planning grid), within
     the target's distance + 4 m; None without a target or a map, with the robot off the map,
-    or when `end` (world x, y; None: no such check) is reachable itself."""
+    or when `end` (world x, y) is reachable itself (with `end_reachable`: when it is not)."""
     t = memory.target
     if t is None or occupancy.state.size == 0:
         return None
@@ -423,10 +424,9 @@ def _reachable_cells(memory: GoalMemory, pose: Pose2D, occupancy, end: tuple[flo
     gx, gy = t.point
     reach = math.hypot(gx - pose.x, gy - pose.y) + 4.0
     dist, _ = cell_distances(free, occupancy.resolution, (i0, j0), limit=reach)
-    if end is not None:
-        ie, je = occupancy.to_cell(*end)
-        if occupancy.in_bounds(ie, je) and np.isfinite(dist[ie, je]):
-            return None
+    ie, je = occupancy.to_cell(*end)
+    if (occupancy.in_bounds(ie, je) and bool(np.isfinite(dist[ie, je]))) != end_reachable:
+        return None
     ii, jj = np.nonzero(np.isfinite(dist))
     xs, ys = occupancy.frame.centres(ii, jj)
     return xs, ys, dist[ii, jj]
@@ -446,11 +446,11 @@ def reachable_end(memory: GoalMemory, pose: Pose2D, occupancy,
 
 def sighted_end(memory: GoalMemory, pose: Pose2D, occupancy,
                 end: tuple[float, float]) -> tuple[float, float] | None:
-    """Where the final approach to the target should end when from `end` (world x, y;
-    reachable) the target's nearest part is not within stop_distance - REACH_MARGIN and in
-    sight (`target_in_sight`), so that no stop could follow: the reachable place nearest by
-    path from which it is (as `reachable_end`). None when `end` will do, or nothing
-    qualifies. Beyond the paper: standing 0.5 m from an armchair, its line of sight crossing
+    """Where the final approach to the target should end when from `end` (world x, y), which
+    can be reached, the target's nearest part is not within stop_distance - REACH_MARGIN and
+    in sight (`target_in_sight`), so that no stop could follow: the reachable place nearest
+    by path from which it is (as `reachable_end`). None when `end` will do, cannot be
+    reached (`reachable_end`'s case), or nothing qualifies. Beyond the paper: standing 0.5 m from an armchair, its line of sight crossing
     a stray mark beside it, the robot took two approach moves of 0.13 m (the straight
     approach's end, 0.55 m short of the chair) and gave the chair up (ProcTHOR h0041,
     episode 35 of the seed-1 episodes)."""
@@ -461,7 +461,7 @@ def sighted_end(memory: GoalMemory, pose: Pose2D, occupancy,
     if (math.hypot(qx - end[0], qy - end[1]) <= memory.config.stop_distance - REACH_MARGIN
             and target_in_sight(memory, occupancy, end[0], end[1], (qx, qy))):
         return None
-    cells = _reachable_cells(memory, pose, occupancy, None)
+    cells = _reachable_cells(memory, pose, occupancy, end, end_reachable=True)
     return None if cells is None else _nearest_sighted(memory, occupancy, cells, memory.config.sighted_margin,
                                                        (pose.x, pose.y))
 
