@@ -345,6 +345,26 @@ def pocket(gap: float = 0.5) -> OccupancyMap:
     return OccupancyMap.from_layout(state, (-4.0, -4.0), OccupancyConfig(stride=1))
 
 
+def narrow_pocket(width: float = 1.5) -> OccupancyMap:
+    """pocket(), but the corridor beyond the opening (x in [1.05, 2.5]) is `width` metres
+    across and walled along both sides; only its far end (x = 2.5) opens on unknown space.
+    At 1.5 m its frontier is 18 cells on the map inflated as configured, 22 on radius + 0.03."""
+    state = pocket().state.copy()
+    state[state == 0] = -1
+    state[state == 1] = -1
+
+    def cells(x0, x1, y0, y1):
+        return (slice(int(round((y0 + 4) / 0.05)), int(round((y1 + 4) / 0.05))),
+                slice(int(round((x0 + 4) / 0.05)), int(round((x1 + 4) / 0.05))))
+
+    state[cells(-1.05, 1.05, -1.05, 1.05)] = 1
+    state[cells(-1.0, 1.0, -1.0, 1.0)] = 0
+    state[cells(1.0, 2.5, -0.5 * width - 0.05, 0.5 * width + 0.05)] = 1
+    state[cells(1.0, 1.05, -0.25, 0.25)] = 0
+    state[cells(1.05, 2.5, -0.5 * width, 0.5 * width)] = 0
+    return OccupancyMap.from_layout(state, (-4.0, -4.0), OccupancyConfig(stride=1))
+
+
 def test_a_frontier_beyond_an_opening_the_inflation_closes_is_not_reachable_until_it_is_inflated_less():
     occ = pocket()
     assert occ.inflation_margin == pytest.approx(0.10)

@@ -338,5 +338,31 @@ def test_enclosed_by_the_inflation_the_map_is_inflated_less_and_only_the_plan_th
     assert not never.enclosed and not never.reachable([(2.5, 0.0)])[0]
     with pytest.raises(ValueError, match="enclosed_margin"):
         StackConfig(enclosed_margin=-0.1)
+
+
+def test_with_only_small_frontiers_on_the_inflated_map_the_stack_inflates_less_where_that_reaches_a_big_one():
+    """The inflation as configured closes the room's opening and leaves the walled corridor
+    beyond it a frontier of 18 cells (below enclosed_min_cells, 20): the map has no frontier
+    group at all, so the first rule (one elsewhere, none reachable) cannot tell. Inflated by
+    radius + enclosed_margin the opening is open and the corridor's end is 22 cells: the
+    stack takes that inflation. Where even that leaves only small groups (a corridor 1.3 m
+    across: 18 cells), or from where the configured inflation reaches a big group, the map
+    stays as configured."""
+    from test_frontier import narrow_pocket
+
+    def stack_on(occ, at=(0.0, 0.0)):
+        robot = KinematicRobot(Pose2D(at[0], at[1], 0.0))
+        stack = StackConfig(execution=ExecutorConfig(recheck_s=None)).build(robot, first_step(Pose2D(at[0], at[1], 0.0)))
+        stack.occupancy = stack.executor.occupancy = occ
+        stack.update_enclosed()
+        return stack
+
+    stack = stack_on(narrow_pocket())
+    assert stack.enclosed and stack.occupancy.inflation_margin == pytest.approx(0.03)
+    assert stack.reachable([(2.0, 0.0)])[0]
+    assert not stack_on(narrow_pocket(1.3)).enclosed
+    assert stack_on(narrow_pocket(1.3)).occupancy.inflation_margin == pytest.approx(0.10)
+    assert stack_on(narrow_pocket(1.6)).enclosed  # 20 cells as configured, not reachable: the first rule
+    assert not stack_on(narrow_pocket(1.6), at=(2.0, 0.0)).enclosed
     with pytest.raises(ValueError, match="enclosed_min_cells"):
         StackConfig(enclosed_min_cells=0)

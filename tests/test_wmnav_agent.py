@@ -16,6 +16,7 @@ from wmnav_plan.control.drive import ExecutionReport, PolarAction
 from wmnav_plan.interfaces import CameraSpec, Panorama, Pose2D, VLMReply
 from wmnav_plan.vocabulary import PANORAMA_HEADINGS_DEG
 from wmnav_plan.perception.occupancy import OccupancyMap
+from wmnav_plan.policy.frontier import nearest_frontier
 from wmnav_plan.policy.goal_memory import GoalMemory, GoalMemoryConfig, in_success_region, line_of_sight
 from wmnav_plan.policy.presets import PAPER_TABLE2, WMNAV_PRESETS, build_agent, wmnav_config
 
@@ -113,6 +114,9 @@ class FakeStack:
     def reachable(self, points) -> np.ndarray:
         pts = np.asarray(points, float).reshape(-1, 2)
         return np.array([all(math.hypot(x - cx, y - cy) > r for cx, cy, r in self.walled) for x, y in pts], bool)
+
+    def nearest_frontier(self):
+        return nearest_frontier(self.occupancy, self.pose.x, self.pose.y)
 
     def execute(self, action: PolarAction) -> ExecutionReport:
         self.actions.append(action)

@@ -317,6 +317,25 @@ def test_no_move_on_any_view_turns_in_place():
     assert stack.actions[-1] == PolarAction(0.0, math.pi) and vlm.count("explore_action") == 0
 
 
+def test_with_no_move_on_any_view_the_robot_heads_for_the_nearest_frontier_of_the_map():
+    """Walls 0.55 m away all round: no view has a marker (WMNav's moves are longer than
+    0.75 m). With a frontier on the map (x = +2, the robot at the origin facing +y) the move
+    goes towards it, detours allowed; with map_fallback off the robot turns in place."""
+    stack = one_frontier_stack()
+    stack.views = ReportingStack(walls=[0.55] * 6).views
+    vlm = ScriptedVLM(predict=predict([[1, 2, 6, 3, 1, 1]]), explore_action=explore_first,
+                      stop=always({"stop": False}))
+    stack.pose = Pose2D(0.0, 0.0, math.pi / 2)
+    rec = agent_for("d", vlm, stack).step()
+    a = stack.actions[-1]
+    assert rec.map_move and rec.candidates == [] and a.approach
+    assert a.r == pytest.approx(1.7) and a.theta == pytest.approx(-math.pi / 2, abs=0.15)
+    off = one_frontier_stack()
+    off.views = stack.views
+    rec = built("d", vlm, off, map_fallback=False).step()
+    assert not rec.map_move and off.actions[-1] == PolarAction(0.0, math.pi)
+
+
 def test_with_no_move_facing_away_the_view_beside_the_chosen_one_gets_it():
     """Only moves ending 70-110 deg from the heading can be planned (the 90 deg view, beside
     the chosen 150 deg one, not 120 deg away from it): the move is proposed there instead of

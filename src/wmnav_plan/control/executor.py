@@ -220,6 +220,12 @@ class OptimisingExecutor:
         n = self.config.squeeze_stall
         return n is not None and self.stalled >= n
 
+    @property
+    def planning_margin(self) -> float | None:
+        """The inflation margin planning uses now when it is not the map's own
+        (squeeze_margin while squeezed), else None."""
+        return self.config.squeeze_margin if self.squeezed else None
+
     def reachable(self, goals) -> np.ndarray:
         """bool (N,): for each goal (N, 2) world metres, whether planning to it from the pose
         estimate gets past the planner's start and goal checks on the planning grid

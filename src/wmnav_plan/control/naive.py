@@ -36,6 +36,9 @@ class NaiveExecutor:
         self.driver = driver
         self.config = config or NaiveConfig()
 
+    planning_margin = None
+    """The naive executor plans nothing (OptimisingExecutor.planning_margin)."""
+
     def reachable(self, goals) -> np.ndarray:
         """bool (N,): all True (the naive executor drives without a map or a plan)."""
         return np.ones(len(np.asarray(goals, dtype=float).reshape(-1, 2)), dtype=bool)

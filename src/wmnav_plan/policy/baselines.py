@@ -32,7 +32,6 @@ from wmnav_plan.vlm.client import VLMClient
 from wmnav_plan.vlm.parsing import FALLBACK_MOVE
 
 from .detect import DETECTORS, DetectorConfig, locate_in_view, semantic_views, sighting_blind_range, vlm_locate
-from .frontier import nearest_frontier
 from .markers import draw_markers
 from .goal_memory import GoalMemory, GoalMemoryConfig, approach_move, facing_view, in_success_region, in_view
 from .proposer import ActionProposer, ProposerConfig
@@ -234,7 +233,7 @@ class FrontierAgent(_Base):
             return rec
         if action is None:
             pose = self.stack.pose
-            f = nearest_frontier(self.stack.occupancy, pose.x, pose.y)
+            f = self.stack.nearest_frontier()
             if f is None:
                 action = PolarAction(0.0, math.pi / 2)
             else:

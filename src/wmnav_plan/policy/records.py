@@ -66,6 +66,9 @@ class StepRecord:
     """Directions where the detector saw the goal this step (indices 0..5)."""
     turned_around: bool = False
     """The explore stage turned around (the move was proposed on an opposite view)."""
+    map_move: bool = False
+    """No view offered a move: the move goes towards the nearest reachable frontier of the
+    occupancy map (WMNavConfig.map_fallback)."""
     goal_unconfirmed: bool = False
     """Inside the success region, the look at the target did not find the goal: no stop,
     and the approach counts as failed (GoalMemory.approach_failed)."""

@@ -21,7 +21,7 @@ from wmnav_plan.estimation.ekf import EKFConfig, PoseEKF
 from wmnav_plan.interfaces import Panorama, Pose2D, Robot, RobotInterrupted, StepResult
 from wmnav_plan.perception.occupancy import OccupancyConfig, OccupancyMap
 
-from .frontier import frontier_reachable
+from .frontier import frontier_reachable, nearest_frontier
 
 EXECUTORS = ("optimising", "naive")
 
@@ -43,14 +43,17 @@ class StackConfig:
     enclosed_margin: float | None = 0.03
     """When, after a panorama, the robot can reach no frontier group of enclosed_min_cells
     on the map inflated as configured (OccupancyConfig.inflation_margin) while the map has
-    one elsewhere, the map is inflated by the robot's radius + this instead, for every reader
+    one elsewhere, or while it has none but can reach one on the map inflated by the robot's
+    radius + this, the map is inflated by the robot's radius + this instead, for every reader
     (the executor's planning, the agents' frontiers and reachability), until a frontier is
     reachable again at the configured margin; executions meanwhile count the fallback
     "enclosed" (None = never). The map places walls and furniture up to a cell or two nearer
     than they are, so a passage the robot fits through can close on the inflated map and
     leave it a pocket: generated episode 30 (a dining room's table and chairs 0.72 m from a
     wall, the only way to the TV) went back and forth inside one for 34 steps while moving,
-    where the executor's squeeze_stall (the robot not moving) never triggers."""
+    where the executor's squeeze_stall (the robot not moving) never triggers. The second
+    case: a start between a fridge and a kitchen island 0.64 m apart (ProcTHOR h0033), where
+    the configured inflation leaves every frontier group smaller than enclosed_min_cells."""
     enclosed_min_cells: int = 20
     """See enclosed_margin: smaller frontier groups (a gap behind furniture) do not count,
     cells."""
@@ -154,8 +157,29 @@ class NavStack:
             return
         occ, p = self.occupancy, self.pose
         occ.set_inflation_margin(None)
-        if frontier_reachable(occ, p.x, p.y, self.enclosed_min_cells) is False:
-            occ.set_inflation_margin(self.enclosed_margin)
+        reach = frontier_reachable(occ, p.x, p.y, self.enclosed_min_cells)
+        if reach is True:
+            return
+        occ.set_inflation_margin(self.enclosed_margin)
+        if reach is None and frontier_reachable(occ, p.x, p.y, self.enclosed_min_cells) is not True:
+            occ.set_inflation_margin(None)
+
+    def nearest_frontier(self) -> tuple[float, float] | None:
+        """World (x, y) of the nearest frontier group the robot can reach from the pose
+        estimate (policy.frontier.nearest_frontier), on the map inflated as the executor
+        plans now (its squeeze margin once the robot has stood still a while: a frontier
+        the configured inflation closes off is then reachable, as the executor's plans are),
+        or None."""
+        occ, p = self.occupancy, self.pose
+        margin = self.executor.planning_margin
+        if margin is None or margin == occ.inflation_margin:
+            return nearest_frontier(occ, p.x, p.y)
+        own = occ.inflation_margin
+        occ.set_inflation_margin(margin)
+        try:
+            return nearest_frontier(occ, p.x, p.y)
+        finally:
+            occ.set_inflation_margin(own)
 
     def reachable(self, points) -> np.ndarray:
         """bool (N,): which world points (N, 2) the executor can plan to from the pose

@@ -31,8 +31,9 @@ planner's start and goal checks on the occupancy map; without them a robot whose
 it into a pocket picks the same unplannable moves step after step, never moving), nor moves
 to where a move from here already got nowhere (the executor's plan failed there, or it would
 not drive the long detour it found); and a turn-around with no move on any view facing away
-takes a move on a view beside the chosen one, before turning in place (which faces the same
-world directions again).
+takes a move on a view beside the chosen one, and with none there a move towards the nearest
+reachable frontier of the occupancy map (`map_fallback`), before turning in place (which
+faces the same world directions again).
 """
 
 from __future__ import annotations
@@ -144,6 +145,17 @@ class WMNavConfig:
     turn_around_min_gap_deg: float = 120.0
     """Turn-around: the move is proposed on the best view at least this far from the view
     it abandons, degrees."""
+    map_fallback: bool = True
+    """With no move on any view, the robot goes towards the nearest frontier of the
+    occupancy map it can reach (NavStack.nearest_frontier: on the map inflated as the
+    executor plans, so once it has stood still a while also through gaps the configured
+    inflation closes; at most the proposer's max_length, detours allowed), unless a move from
+    here towards it already got nowhere, before turning in place (beyond the paper, every
+    preset).
+    A marker must be drawn where its end meets the floor in the image, which the camera
+    sees from 0.88 m out, and WMNav's moves are 0.66 x the free distance and longer than
+    0.75 m: between a fridge and a kitchen island 0.64 m apart, no view had one, and the
+    robot turned in place for 39 steps (ProcTHOR h0033, episode 28 of episode seed 1)."""
 
     def __post_init__(self) -> None:
         if self.memory not in MEMORIES:
@@ -497,7 +509,26 @@ class WMNavAgent:
             if action is not None:
                 rec.direction = i
                 return action
-        return PolarAction(0.0, math.pi)
+        action = self._map_move(rec) if self.config.map_fallback else None
+        return action if action is not None else PolarAction(0.0, math.pi)
+
+    def _map_move(self, rec: StepRecord) -> PolarAction | None:
+        """A move towards the nearest frontier of the occupancy map the robot can reach
+        (WMNavConfig.map_fallback), at most the proposer's max_length, detours allowed; None
+        without one, or when a move from here towards it already got nowhere."""
+        p, rad = self.stack.pose, self.config.revisit_radius
+        target = self.stack.nearest_frontier()
+        if target is None:
+            return None
+        d = math.hypot(target[0] - p.x, target[1] - p.y)
+        action = PolarAction(min(d, self.config.proposer.max_length),
+                             wrap_angle(math.atan2(target[1] - p.y, target[0] - p.x) - p.yaw), approach=True)
+        gx, gy = action.goal_from(p)
+        if any(math.hypot(s[0] - p.x, s[1] - p.y) <= rad and math.hypot(g[0] - gx, g[1] - gy) <= rad
+               for s, g in self.failed_moves):
+            return None
+        rec.map_move = True
+        return action
 
     def _explore_view(self, rec: StepRecord, view: CameraView, nav, allow_turn: bool = True) -> PolarAction | None:
         """ReasonVLM on one view; None for a turn-around (or no candidate)."""
