@@ -366,3 +366,25 @@ def test_with_only_small_frontiers_on_the_inflated_map_the_stack_inflates_less_w
     assert not stack_on(narrow_pocket(1.6), at=(2.0, 0.0)).enclosed
     with pytest.raises(ValueError, match="enclosed_min_cells"):
         StackConfig(enclosed_min_cells=0)
+
+
+def test_the_stacks_nearest_frontier_is_found_on_the_map_inflated_as_the_executor_plans():
+    """pocket(): the corridor's frontier lies beyond an opening the configured inflation
+    closes, so there is none to go to; once the robot has stood still for squeeze_stall
+    executions the executor plans on radius + squeeze_margin, and the stack's nearest
+    frontier is the corridor's, found on that inflation. The map's own inflation is left as
+    it was."""
+    from test_frontier import pocket
+
+    stack = StackConfig(enclosed_margin=None, execution=ExecutorConfig(recheck_s=None)).build(
+        KinematicRobot(Pose2D(0.0, 0.0, 0.0)), first_step(Pose2D(0.0, 0.0, 0.0)))
+    stack.occupancy = stack.executor.occupancy = pocket()
+    assert stack.executor.planning_margin is None and stack.nearest_frontier() is None
+    for _ in range(stack.executor.config.squeeze_stall):
+        stack.executor.action_ended((0.0, 0.0), (0.0, 0.0))
+    assert stack.executor.planning_margin == pytest.approx(0.03)
+    f = stack.nearest_frontier()
+    assert f is not None and f[0] > 1.05 and abs(f[1]) <= 0.55
+    assert stack.occupancy.inflation_margin == pytest.approx(0.10)
+    stack.executor.action_ended((0.0, 0.0), (0.5, 0.0))  # it moved: plans as configured again
+    assert stack.executor.planning_margin is None and stack.nearest_frontier() is None

@@ -336,6 +336,21 @@ def test_with_no_move_on_any_view_the_robot_heads_for_the_nearest_frontier_of_th
     assert not rec.map_move and off.actions[-1] == PolarAction(0.0, math.pi)
 
 
+def test_a_map_move_that_got_nowhere_is_not_made_again_from_there():
+    """As above, but the robot does not move (the report drives nowhere): the next step does
+    not head for the same frontier again, it turns in place."""
+    stack = one_frontier_stack()
+    stack.views = ReportingStack(walls=[0.55] * 6).views
+    stack.stuck = True
+    stack.pose = Pose2D(0.0, 0.0, math.pi / 2)
+    vlm = ScriptedVLM(predict=predict([[1, 2, 6, 3, 1, 1]] * 2), explore_action=explore_first,
+                      stop=always({"stop": False}))
+    agent = agent_for("d", vlm, stack)
+    assert agent.step().map_move and stack.actions[-1].r == pytest.approx(1.7)
+    rec = agent.step()
+    assert not rec.map_move and stack.actions[-1] == PolarAction(0.0, math.pi)
+
+
 def test_with_no_move_facing_away_the_view_beside_the_chosen_one_gets_it():
     """Only moves ending 70-110 deg from the heading can be planned (the 90 deg view, beside
     the chosen 150 deg one, not 120 deg away from it): the move is proposed there instead of
