@@ -329,11 +329,13 @@ def test_with_no_move_on_any_view_the_robot_heads_for_the_nearest_frontier_of_th
     rec = agent_for("d", vlm, stack).step()
     a = stack.actions[-1]
     assert rec.map_move and rec.candidates == [] and a.approach
+    assert rec.execution["fallbacks"] == {"map_move": 1}
     assert a.r == pytest.approx(1.7) and a.theta == pytest.approx(-math.pi / 2, abs=0.15)
     off = one_frontier_stack()
     off.views = stack.views
     rec = built("d", vlm, off, map_fallback=False).step()
     assert not rec.map_move and off.actions[-1] == PolarAction(0.0, math.pi)
+    assert "map_move" not in rec.execution["fallbacks"]
 
 
 def test_a_map_move_that_got_nowhere_is_not_made_again_from_there():

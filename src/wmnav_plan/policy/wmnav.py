@@ -288,6 +288,8 @@ class WMNavAgent:
         t = time.perf_counter()
         rec.action = (action.r, action.theta)
         rep = stack.execute(action)
+        if rec.map_move:  # counted with the execution's fallbacks, so episode rows show it
+            rep.count_fallback("map_move")
         rec.execution = summarise_execution(rep)
         nowhere = action.r >= 0.5 and rep.path_length < 0.2  # a move that got nowhere: not that way again
         if nowhere:
