@@ -518,7 +518,7 @@ class WMNavAgent:
         """A move towards the nearest frontier of the occupancy map the robot can reach
         (WMNavConfig.map_fallback), at most the proposer's max_length, detours allowed; None
         without one, or when a move from here towards it already got nowhere."""
-        p, rad = self.stack.pose, self.config.revisit_radius
+        p = self.stack.pose
         target = self.stack.nearest_frontier()
         if target is None:
             return None
@@ -526,8 +526,8 @@ class WMNavAgent:
         action = PolarAction(min(d, self.config.proposer.max_length),
                              wrap_angle(math.atan2(target[1] - p.y, target[0] - p.x) - p.yaw), approach=True)
         gx, gy = action.goal_from(p)
-        if any(math.hypot(s[0] - p.x, s[1] - p.y) <= rad and math.hypot(g[0] - gx, g[1] - gy) <= rad
-               for s, g in self.failed_moves):
+        rad = self.config.revisit_radius
+        if any(math.hypot(x - gx, y - gy) <= rad for x, y in self._failed_from(p)):
             return None
         rec.map_move = True
         return action
@@ -573,10 +573,13 @@ class WMNavAgent:
         would drive, or the robot was blocked), renumbered 1..n; possibly none. Without it the
         same view offers the same marker step after step and the robot stands still to the
         end (a goal point just past a doorway whose gap the inflated map has closed)."""
-        rad = self.config.revisit_radius
-        here = [g for s, g in self.failed_moves if math.hypot(s[0] - pose.x, s[1] - pose.y) <= rad]
-        keep = self._ending_away(cands, pose, here)
+        keep = self._ending_away(cands, pose, self._failed_from(pose))
         return cands if all(keep) else _renumbered(cands, keep)
+
+    def _failed_from(self, pose) -> list[tuple[float, float]]:
+        """The goal points of the moves that got nowhere from within revisit_radius of `pose`."""
+        rad = self.config.revisit_radius
+        return [g for s, g in self.failed_moves if math.hypot(s[0] - pose.x, s[1] - pose.y) <= rad]
 
     def _ending_away(self, cands: list, pose, points: list[tuple[float, float]]) -> list[bool]:
         """Per candidate that is not the turn-around: its end point lies farther than
