@@ -328,3 +328,54 @@ def test_outline_samples_stay_on_the_edges_and_skip_a_flat_side():
     for side in (east, west):
         assert fp[side, 1].min() < 0.8 and fp[side, 1].max() > 1.2
 
+
+
+def corner_house(c: float):
+    """A living room x, y in [0, c] inside an L-shaped bedroom that wraps round its top-right
+    corner (the bedroom's concave corner is the living room's corner (c, c)); a door in the
+    wall x = c at y 0.2-1.0; a sofa in the living room's corner, 0.025 m off both walls."""
+    from wmnav_sim.house.model import Door, House, Room, Wall
+
+    a = ((0.0, 0.0), (c, 0.0), (c, c), (0.0, c))
+    bed = ((0.0, c), (c, c), (c, 0.0), (6.0, 0.0), (6.0, 6.0), (0.0, 6.0))
+    walls = []
+    for rid, poly in (("a", a), ("b", bed)):
+        for k in range(len(poly)):
+            p, q = poly[k], poly[(k + 1) % len(poly)]
+            ops = ()
+            if abs(p[0] - c) < 1e-9 and abs(q[0] - c) < 1e-9:  # the face x = c: the door
+                s0, s1 = sorted((abs(0.2 - p[1]), abs(1.0 - p[1])))
+                ops = ((s0, s1, 2.1),)
+            walls.append(Wall(f"{rid}_w{k}", rid, p, q, ops))
+    sofa = HouseObject("sofa_0", "sofa", (c - 0.5, c - 0.5, 0.4), (0.95, 0.95, 0.8))
+    return House("corner", (Room("a", "living_room", a), Room("b", "bedroom", bed)), tuple(walls),
+                 (Door("d0", ("a", "b"), (c, 0.2), (c, 1.0)),), (sofa,), (1.025, 1.025, 0.0))
+
+
+@pytest.mark.parametrize("c", [3.0, 3.02, 3.07, 3.16, 3.32])
+def test_the_goal_region_does_not_leak_round_the_corner_of_two_walls(c):
+    """A sofa in the corner where two walls meet: no cell of the bedroom behind the corner
+    counts as at the goal (the rasterised walls leave the corner's outer square open and the
+    sofa's footprint covers the inner cells; before the wall lines were checked, 51-215
+    bedroom cells did, depending on how the corner falls on the grid), and the living room
+    in front of the sofa does."""
+    from wmnav_sim.episodes.measures import GoalIndex
+
+    idx = GoalIndex(corner_house(c), "sofa")
+    g = idx.grid
+    ii, jj = np.nonzero(idx.region)
+    xs, ys = g.frame.centres(ii, jj)
+    assert not np.any((xs > c) | (ys > c))
+    assert idx.region[cell(g, c - 1.3, c - 0.5)] and idx.region[cell(g, c - 0.5, c - 1.3)]
+
+
+def test_crosses_walls_counts_a_touch_and_skips_the_door_opening():
+    from wmnav_sim.episodes.viewpoints import crosses_walls, wall_segments
+
+    walls = wall_segments(two_rooms())  # partition x = 3 with the door at y 0.2-1.8
+    x0, y0, x1, y1 = np.array([[2.5, 2.0, 3.5, 2.0],  # through the partition
+                               [2.5, 1.0, 3.5, 1.0],  # through the door
+                               [2.5, 3.5, 3.0, 4.0],  # ends on the corner of the partition and the back wall
+                               [1.0, 1.0, 2.0, 2.0]]).T  # inside room a
+    assert crosses_walls(walls, x0, y0, x1, y1).tolist() == [True, False, True, False]
+    assert crosses_walls(np.zeros((0, 4)), x0, y0, x1, y1).tolist() == [False] * 4

@@ -38,7 +38,7 @@ from wmnav_sim.house.model import GOAL_CATEGORIES, House, HouseError, HouseObjec
 from wmnav_sim.house.navgrid import NavGrid, build_navgrid
 
 from .model import EpisodeError
-from .viewpoints import in_sight, sight_obstacles, structure_mask
+from .viewpoints import in_sight, sight_obstacles, structure_mask, wall_segments
 
 
 @dataclass(frozen=True)
@@ -140,6 +140,8 @@ class GoalIndex:
         self.component = start_component(self.grid, house, c.start_snap) if component is None else component
         self.instances: tuple[HouseObject, ...] = house.objects_of(category)
         self.structure = structure_mask(house, self.grid) if structure is None else structure
+        self.walls = wall_segments(house)
+        """The walls' centre lines (`viewpoints.wall_segments`): no sight line crosses one."""
         self.regions: dict[str, np.ndarray] = {}
         """Goal region of each reachable instance."""
         self.obstacles: dict[str, np.ndarray] = {}
@@ -148,7 +150,7 @@ class GoalIndex:
         for obj in self.instances:
             obstacles = sight_obstacles(self.grid, self.structure, house, obj, c.eye_height)
             region = self.grid.within_of_object(obj, c.goal_radius) & self.component
-            region = in_sight(self.grid, obj, region, obstacles)
+            region = in_sight(self.grid, obj, region, obstacles, self.walls)
             if region.any():
                 self.regions[obj.id] = region
                 self.obstacles[obj.id] = obstacles

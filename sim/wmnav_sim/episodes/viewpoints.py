@@ -21,7 +21,7 @@ import numpy as np
 from wmnav_plan.interfaces import CameraSpec
 
 from wmnav_sim.house.model import House, HouseObject
-from wmnav_sim.house.navgrid import NavGrid, build_navgrid
+from wmnav_sim.house.navgrid import NavGrid, build_navgrid, solid_pieces
 
 from .model import ViewPoint
 
@@ -103,11 +103,60 @@ def sight_obstacles(grid: NavGrid, structure: np.ndarray, house: House, obj: Hou
     return (structure | (occ == 1)) & (own == 0)
 
 
-def in_sight(grid: NavGrid, obj: HouseObject, cells: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
+def wall_segments(house: House) -> np.ndarray:
+    """float (M, 4): the solid pieces of the house's walls (`navgrid.solid_pieces`: not the
+    door openings) as centre-line segments (x0, y0, x1, y1), each extended by half the wall
+    thickness beyond the wall's own ends (not at an opening's edge), where the rasterised
+    walls leave the outer square of a corner open."""
+    half_t = house.wall_thickness / 2.0
+    out = []
+    for wall in house.walls:
+        length = wall.length
+        if length <= 1e-9:
+            continue
+        ux, uy = (wall.p1[0] - wall.p0[0]) / length, (wall.p1[1] - wall.p0[1]) / length
+        for (ax, ay), (bx, by) in solid_pieces(wall):
+            if math.hypot(ax - wall.p0[0], ay - wall.p0[1]) < 1e-9:
+                ax, ay = ax - ux * half_t, ay - uy * half_t
+            if math.hypot(bx - wall.p1[0], by - wall.p1[1]) < 1e-9:
+                bx, by = bx + ux * half_t, by + uy * half_t
+            out.append((ax, ay, bx, by))
+    return np.array(out, dtype=float).reshape(-1, 4)
+
+
+def crosses_walls(walls: np.ndarray, x0, y0, x1, y1) -> np.ndarray:
+    """bool, shaped like x0: whether the segment (x0, y0) -> (x1, y1) meets one of `walls`
+    (`wall_segments`, (M, 4)); touching counts, so a line through the point where two walls
+    meet is stopped by them."""
+    x0, y0, x1, y1 = (np.asarray(v, dtype=float)[..., None] for v in (x0, y0, x1, y1))
+    if len(walls) == 0:
+        return np.zeros(np.shape(x0)[:-1], dtype=bool)
+    ax, ay, bx, by = walls[:, 0], walls[:, 1], walls[:, 2], walls[:, 3]
+    eps = 1e-12
+
+    def orient(px, py, qx, qy, rx, ry):
+        return (qx - px) * (ry - py) - (qy - py) * (rx - px)
+
+    d1, d2 = orient(ax, ay, bx, by, x0, y0), orient(ax, ay, bx, by, x1, y1)
+    d3, d4 = orient(x0, y0, x1, y1, ax, ay), orient(x0, y0, x1, y1, bx, by)
+    boxes = ((np.minimum(x0, x1) <= np.maximum(ax, bx) + eps) & (np.minimum(ax, bx) <= np.maximum(x0, x1) + eps)
+             & (np.minimum(y0, y1) <= np.maximum(ay, by) + eps) & (np.minimum(ay, by) <= np.maximum(y0, y1) + eps))
+    meet = (d1 * d2 <= eps) & (d3 * d4 <= eps) & boxes
+    return meet.any(axis=-1)
+
+
+def in_sight(grid: NavGrid, obj: HouseObject, cells: np.ndarray, obstacles: np.ndarray,
+             walls: np.ndarray | None = None) -> np.ndarray:
     """bool (H, W): the True cells of `cells` from whose centre the straight segment to the
     nearest point of the object's footprint, up to half a cell before it, crosses no
-    `obstacles` cell (`sight_obstacles`; outside the grid counts as an obstacle). This keeps
-    cells behind a wall from counting as near the object."""
+    `obstacles` cell (`sight_obstacles`; outside the grid counts as an obstacle) and, with
+    `walls` (`wall_segments`), meets no wall's centre line. This keeps cells behind a wall
+    from counting as near the object. The raster alone let sight through the corner of two
+    walls when the object stood in it: the object's own footprint, which `sight_obstacles`
+    leaves out, covers the corner's inner wall cells, and its outer square is open
+    (ProcTHOR h0000: a sofa in a corner of the living room counted as in sight from 214 cells
+    of the bedroom behind the corner's walls, and its episode's start-to-goal distance was
+    1.78 m for about 8 m)."""
     out = np.zeros(grid.shape, dtype=bool)
     ii, jj = np.nonzero(cells)
     if len(ii) == 0:
@@ -125,7 +174,10 @@ def in_sight(grid: NavGrid, obj: HouseObject, cells: np.ndarray, obstacles: np.n
     t_end = np.clip(1.0 - (0.5 * res) / np.maximum(lengths, 1e-9), 0.0, 1.0)
     t = np.linspace(0.0, 1.0, n)[None, :] * t_end[:, None]
     hit = _hits(grid, obstacles, x[:, None] + t * (px - x)[:, None], y[:, None] + t * (py - y)[:, None])
-    out[ii, jj] = ~hit.any(axis=1)
+    seen = ~hit.any(axis=1)
+    if walls is not None and len(walls):
+        seen &= ~crosses_walls(walls, x, y, px, py)
+    out[ii, jj] = seen
     return out
 
 

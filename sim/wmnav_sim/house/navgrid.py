@@ -217,7 +217,7 @@ def build_navgrid(house: House, resolution: float = 0.05, robot_radius: float = 
     blocked = np.zeros((h, w), dtype=np.uint8)
     half_t = house.wall_thickness / 2.0
     for wall in house.walls:
-        for a, b in _solid_pieces(wall):
+        for a, b in solid_pieces(wall):
             _fill_segment(blocked, grid, a, b, half_t)
     for o in house.objects:
         if blocks_robot(o, robot_height):
@@ -231,7 +231,7 @@ def build_navgrid(house: House, resolution: float = 0.05, robot_radius: float = 
     return grid
 
 
-def _solid_pieces(wall) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+def solid_pieces(wall) -> list[tuple[tuple[float, float], tuple[float, float]]]:
     """The parts of a wall segment below robot height that are not door openings."""
     length = wall.length
     if length <= 0:
