@@ -117,6 +117,15 @@ class ExecutorConfig:
     taken only where the robot would otherwise not move at all, after presumed_stall's."""
     squeeze_margin: float = 0.03
     """See squeeze_stall, metres."""
+    weak_drop: float | None = 0.5
+    """When a move finds no path, or only a detour it may not drive (max_detour), and `weak`
+    cells of the map (OccupancyMap.weak: seen as obstacles only from afar) lie within the
+    inflation radius + this of the straight line to its goal, plan the move again without
+    those cells, counted as fallback "weak_dropped" (None = never); that execution then
+    looks at every recheck, so a close view that shows one is real blocks the path again. One cell
+    seen once from 4.4 m (log-odds +0.29, never seen again) closed a 1 m door at the map's
+    inflation, and nine moves through it were refused as 31-33 m detours (generated episode
+    6 of the benchmark: the goal beyond the door was never reached)."""
     max_detour: float | None = 2.0
     """A move to a marker in view (not PolarAction.approach) whose plan is longer than this
     times the straight distance to the goal plus detour_slack is not driven (outcome
@@ -182,6 +191,9 @@ class OptimisingExecutor:
         self.plan_grids: list[GridMap] = []
         self.stalled = 0
         """Executions in a row that left the robot within stall_distance of where it was."""
+        self.weak_dropped: tuple[tuple[float, float], tuple[float, float]] | None = None
+        """(start, goal) of the current execution when it plans without the weak cells near
+        the line between them (weak_drop), else None."""
 
     # ------------------------------------------------------------------ public
     def grid(self, extra: tuple[float, float] | None = None, *more: tuple[float, float],
@@ -194,7 +206,8 @@ class OptimisingExecutor:
         if margin is None and self.squeezed:
             margin = self.config.squeeze_margin
         blocked = occ.inflated_unknown_edge(self.config.plan_unknown_edge if self.config.unknown_is_free else 0.0,
-                                            presumed=not self.presumed_dropped, margin=margin)
+                                            presumed=not self.presumed_dropped, margin=margin,
+                                            drop=self._weak_cells())
         if not self.config.unknown_is_free:
             blocked |= occ.state < 0
         origin = occ.origin
@@ -229,20 +242,32 @@ class OptimisingExecutor:
     def reachable(self, goals) -> np.ndarray:
         """bool (N,): for each goal (N, 2) world metres, whether planning to it from the pose
         estimate gets past the planner's start and goal checks on the planning grid
-        (`OMPLPlanner.reachable`): False where `execute` would end "no_path" or
-        "start_blocked" without moving. All True before the map has a view."""
+        (`OMPLPlanner.reachable`), or on that grid without the map's weak cells (weak_drop):
+        False where `execute` would end "no_path" or "start_blocked" without moving. All True
+        before the map has a view."""
         pts = np.asarray(goals, dtype=float).reshape(-1, 2)
         if len(pts) == 0 or self.occupancy.state.size == 0:
             return np.ones(len(pts), dtype=bool)
         p = self.driver.pose
         grid = self.grid(tuple(pts.min(axis=0)), tuple(pts.max(axis=0)))
-        return self.planner.reachable(grid, (p.x, p.y), pts)
+        ok = self.planner.reachable(grid, (p.x, p.y), pts)
+        if self.config.weak_drop is not None and not ok.all() and self.occupancy.weak.any():
+            # execute would plan those again without the weak cells on their way
+            for k in np.flatnonzero(~ok):
+                self.weak_dropped = ((p.x, p.y), (float(pts[k, 0]), float(pts[k, 1])))
+                try:
+                    if self._weak_cells().any():
+                        ok[k] = self.planner.reachable(self.grid(tuple(pts[k])), (p.x, p.y), pts[k:k + 1])[0]
+                finally:
+                    self.weak_dropped = None
+        return ok
 
     def execute(self, action: PolarAction) -> ExecutionReport:
         t_wall = time.perf_counter()
         d, cfg = self.driver, self.config
         goal = action.goal_from(d.pose)
         rep = ExecutionReport(self.name, action, goal)
+        self.weak_dropped = None
         if self.presumed_dropped and self.occupancy.presumed.any():
             rep.count_fallback("presumed_dropped")
         if self.squeezed:
@@ -351,6 +376,8 @@ class OptimisingExecutor:
         self.plan_grids.append(grid)
         if not plan.success:
             rep.detail += f" plan: {plan.status} {plan.detail};"
+            if plan.status != "start_invalid" and self._drop_weak(goal, rep):
+                return self._plan_and_track(goal, rep)
             return "start_blocked" if plan.status == "start_invalid" else "no_path"
         rep.goal_used = plan.goal_used
         if cfg.max_detour is not None and not rep.action.approach:
@@ -359,6 +386,8 @@ class OptimisingExecutor:
             if length > cfg.max_detour * straight + cfg.detour_slack:
                 rep.count_fallback("detour")
                 rep.detail += f" plan: a {length:.1f} m detour for {straight:.1f} m, not driven;"
+                if self._drop_weak(goal, rep):
+                    return self._plan_and_track(goal, rep)
                 return "no_path"
         rep.planned_paths.append(plan.path)
         if plan.fallback:
@@ -386,6 +415,27 @@ class OptimisingExecutor:
             rep.detail += f" trajopt: {traj.status};"
             ref = _plain_reference(plan.path, x0, self.trajopt.config, grid)
         return self._track(ref, plan.goal_used, grid, rep)
+
+    def _drop_weak(self, goal: tuple[float, float], rep: ExecutionReport) -> bool:
+        """Whether to plan again without the map's weak cells near the line from here to
+        `goal` (ExecutorConfig.weak_drop): once per execution, where there are any; counted as
+        fallback "weak_dropped"."""
+        if self.config.weak_drop is None or self.weak_dropped is not None:
+            return False
+        p = self.driver.pose
+        self.weak_dropped = ((p.x, p.y), goal)
+        if not self._weak_cells().any():
+            self.weak_dropped = None
+            return False
+        rep.count_fallback("weak_dropped")
+        return True
+
+    def _weak_cells(self) -> np.ndarray | None:
+        """The weak cells the current execution plans without (see weak_dropped), or None."""
+        if self.weak_dropped is None:
+            return None
+        a, b = self.weak_dropped
+        return self.occupancy.weak_near(a, b, self.occupancy.config.inflation_radius + self.config.weak_drop)
 
     def _turn_first(self, path: np.ndarray, rep: ExecutionReport) -> bool:
         """Turn in place towards the path's initial direction if it is more than
@@ -445,7 +495,7 @@ class OptimisingExecutor:
                     return "stuck"
             if d.time >= next_look:
                 next_look = d.time + cfg.recheck_s
-                if cfg.look_into_unknown and not self._path_enters_unknown(ref, d.time - t_start):
+                if cfg.look_into_unknown and self.weak_dropped is None and not self._path_enters_unknown(ref, d.time - t_start):
                     rep.looks_skipped += 1
                     continue
                 if self._recheck(ref, d.time - t_start, rep):

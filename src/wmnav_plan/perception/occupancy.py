@@ -101,6 +101,10 @@ class OccupancyConfig:
     """Log-odds added per view that sees a cell as an obstacle."""
     miss_logodds: float = -0.4
     """Log-odds added per view that sees a cell only as free."""
+    weak_logodds: float = 0.85
+    """Occupied cells with less log-odds than this are `weak`: less evidence than one view
+    from within near_range gives (views from afar only, see far_weight); planning may drop
+    them where they leave no way (ExecutorConfig.weak_drop)."""
     far_weight: float = 0.3
     """Least weight w of the evidence of a cell: w = near_range / r for a cell r metres from
     the camera beyond near_range (the offset a heading error of the pose estimate gives a
@@ -332,6 +336,29 @@ class OccupancyMap(Gridded):
         return self._presumed & ~self._observed
 
     @property
+    def weak(self) -> np.ndarray:
+        """bool (H, W): occupied cells with less log-odds than `OccupancyConfig.weak_logodds`
+        (seen as obstacles only from afar, and as little as one close view gives)."""
+        return (self._state == OCCUPIED) & (self._logodds < self.config.weak_logodds)
+
+    def weak_near(self, a: tuple[float, float], b: tuple[float, float], width: float) -> np.ndarray:
+        """bool (H, W): the `weak` cells whose centres lie within `width` metres of the segment
+        a -> b (world x, y)."""
+        weak = self.weak
+        out = np.zeros(weak.shape, dtype=bool)
+        ii, jj = np.nonzero(weak)
+        if len(ii) == 0:
+            return out
+        xs, ys = self.frame.centres(ii, jj)
+        (ax, ay), (bx, by) = a, b
+        dx, dy = bx - ax, by - ay
+        n2 = dx * dx + dy * dy
+        t = np.clip(((xs - ax) * dx + (ys - ay) * dy) / n2, 0.0, 1.0) if n2 > 1e-12 else np.zeros(len(xs))
+        near = np.hypot(xs - (ax + t * dx), ys - (ay + t * dy)) <= width
+        out[ii[near], jj[near]] = True
+        return out
+
+    @property
     def explored(self) -> np.ndarray:
         """bool (H, W): WMNav's explored layer (live array)."""
         return self._explored
@@ -455,20 +482,28 @@ class OccupancyMap(Gridded):
         self._stale = True
         return len(cells)
 
-    def inflated_unknown_edge(self, edge: float, presumed: bool = True, margin: float | None = None) -> np.ndarray:
+    def inflated_unknown_edge(self, edge: float, presumed: bool = True, margin: float | None = None,
+                              drop: np.ndarray | None = None) -> np.ndarray:
         """bool (H, W): `inflated`, plus every cell within the inflation radius (the same
         kernel) of an unknown cell lying within `edge` metres of an occupied one (a wall or a
         door frame seen only in part continues into the unknown cells beside it) or, with
         `presumed`, `presumed` (an obstacle cut by a view's lower edge continues under it).
         edge <= 0 and nothing presumed: a copy of `inflated`. With `margin`, the inflation
         radius is robot_radius + margin instead of the config's (`inflated` then means the
-        layer inflated so)."""
+        layer inflated so). Occupied cells of `drop` (bool (H, W)) are not inflated, nor count
+        as occupied for `edge`."""
         if self._state.size == 0:
             return self._inflated.copy()
         kernel, base = self._kernel, self._inflated
-        occ = (self._state == OCCUPIED).astype(np.uint8) if margin is not None or edge > 0 else None
+        if drop is not None and not (drop & (self._state == OCCUPIED)).any():
+            drop = None
+        occ = None
+        if margin is not None or edge > 0 or drop is not None:
+            occ = (self._state == OCCUPIED) if drop is None else (self._state == OCCUPIED) & ~drop
+            occ = occ.astype(np.uint8)
         if margin is not None:
             kernel = self._inflation_kernel(margin)
+        if margin is not None or drop is not None:
             base = cv2.dilate(occ, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
         rim = self.presumed if presumed else np.zeros(self._state.shape, bool)
         if edge > 0:
