@@ -595,3 +595,60 @@ def test_after_two_actions_that_left_the_robot_in_place_planning_ignores_the_pre
     for _ in range(5):
         never.action_ended((0.0, 0.0), (0.0, 0.0))
     assert grid_cell(never.grid())
+
+
+def _door_with_a_post_seen_from_afar(post_is_there: bool, **cfg):
+    """A wall across the map at x = 2.0-2.1 with a 1 m door (y -0.5..0.5), on the map from a
+    prior (strong evidence); a post 6 cm wide in the middle of the door, seen once from 4.4 m
+    (weak: the map's inflation closes the door with it). The robot, 4.4 m before the door,
+    sees the post again while it drives (or finds nothing there: a misreading)."""
+    from test_occupancy import Scene
+
+    walls = [(2.0, -10.0, 2.1, -0.5, 2.0), (2.0, 0.5, 2.1, 10.0, 2.0)]
+    post = (2.02, -0.03, 2.08, 0.03, 0.8)
+    cfg_map = OccupancyConfig(stride=1)
+    res = cfg_map.resolution
+    layout = np.full((400, 400), -1, dtype=np.int8)  # 20 x 20 m: the views never grow it past the wall's ends
+    for x0, y0, x1, y1, _ in walls:
+        layout[int((y0 + 10.0) / res):int((y1 + 10.0) / res), int((x0 + 10.0) / res):int((x1 + 10.0) / res) + 1] = 1
+    occ = OccupancyMap.from_layout(layout, (-10.0, -10.0), cfg_map)
+    start = Pose2D(-2.4, 0.0, 0.0)
+    from test_occupancy import view_of
+
+    occ.integrate(view_of(Scene(None, walls + [post]), SMALL, start), start)
+    assert occ.weak[occ.to_cell(2.02, 0.0)] and occ.state[occ.to_cell(2.02, 1.0)] == 1 and not occ.weak[occ.to_cell(2.02, 1.0)]
+    robot = SeeingRobot(start, Scene(None, walls + ([post] if post_is_there else [])))
+    ekf = PoseEKF()
+    ekf.reset(robot.pose, 0.01, 0.01)
+    ex = OptimisingExecutor(Driver(robot, ekf), occ, ExecutorConfig(recheck_s=0.5, **cfg))
+    return ex, robot, occ, post
+
+
+def test_a_door_closed_only_by_a_cell_seen_from_afar_is_driven_through_when_nothing_is_there():
+    """With weak_drop the move through the door plans again without the weak post (counted)
+    and reaches its goal beyond the door; the look-ahead finds nothing there. Without it
+    there is no path."""
+    ex, robot, occ, _ = _door_with_a_post_seen_from_afar(False)
+    assert ex.reachable([(2.8, 0.0)])[0]
+    rep = ex.execute(PolarAction(5.2, 0.0))
+    assert rep.reached, (rep.reason, rep.detail)
+    assert rep.fallbacks.get("weak_dropped") == 1 and rep.collisions == 0
+    assert robot.pose.x > 2.5
+    ex, robot, _, _ = _door_with_a_post_seen_from_afar(False, weak_drop=None)
+    assert not ex.reachable([(2.8, 0.0)])[0]
+    rep = ex.execute(PolarAction(5.2, 0.0))
+    assert rep.reason == "no_path" and "weak_dropped" not in rep.fallbacks and robot.pose.x < -2.3
+
+
+def test_a_post_seen_from_afar_and_then_from_close_by_stops_the_move_before_it():
+    """The post is there: the looks on the way see it from close by, it becomes strong, the
+    path through the door is blocked, and the robot ends short of it without touching it."""
+    ex, robot, occ, post = _door_with_a_post_seen_from_afar(True)
+    rep = ex.execute(PolarAction(5.2, 0.0))
+    assert not rep.reached and rep.fallbacks.get("weak_dropped") == 1
+    assert occ.state[occ.to_cell(2.02, 0.0)] == 1 and not occ.weak[occ.to_cell(2.02, 0.0)]
+    xs = np.array([e[1] for e in rep.executed])
+    ys = np.array([e[2] for e in rep.executed])
+    gap = np.hypot(np.clip(xs, post[0], post[2]) - xs, np.clip(ys, post[1], post[3]) - ys)
+    assert gap.min() > robot.spec.radius + 0.05, gap.min()
+    assert robot.pose.x < 2.0

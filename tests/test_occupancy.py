@@ -635,3 +635,25 @@ def test_a_low_top_cut_by_the_lower_image_edge_is_presumed_to_reach_on_towards_t
     off = omap(below_frame=0.0)
     off.integrate(view_of(stool, spec, here), here)
     assert not off.presumed.any()
+
+
+def test_cells_seen_as_obstacles_only_from_afar_are_weak_until_a_close_view():
+    """A box seen once from 4.3 m: its front cells are occupied and weak (less log-odds than
+    one close view gives); three more views from there make them strong; seen once from 1.0
+    m instead, they are strong at once. weak_near keeps the weak cells near a segment."""
+    box = (1.5, -0.2, 1.8, 0.2, 0.6)
+    far, near = Pose2D(-2.8, 0.0, 0.0), Pose2D(0.5, 0.0, 0.0)
+    front = [(1.52, y) for y in np.arange(-0.1, 0.15, 0.05)]
+    m = omap()
+    m.integrate(view_of(Scene(None, [box]), SMALL, far), far)
+    cells = [m.to_cell(x, y) for x, y in front]
+    assert all(m.state[c] == OCCUPIED and m.weak[c] for c in cells)
+    assert m.weak_near((0.0, 0.0), (3.0, 0.0), 0.3)[cells[2]]
+    assert not m.weak_near((0.0, 2.0), (3.0, 2.0), 0.3).any()  # a line 2 m beside it
+    for _ in range(3):
+        m.integrate(view_of(Scene(None, [box]), SMALL, far), far)
+    assert all(m.state[c] == OCCUPIED and not m.weak[c] for c in cells)
+    close = omap()
+    close.integrate(view_of(Scene(None, [box]), SMALL, near), near)
+    cells = [close.to_cell(x, y) for x, y in front]
+    assert all(close.state[c] == OCCUPIED and not close.weak[c] for c in cells)
