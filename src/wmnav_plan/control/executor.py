@@ -28,8 +28,9 @@ if the view shows it blocked: the panorama sees the floor near the robot only fr
 away at its views' edges.
 
 Recovery, never an exception: no path, or for a move to a marker in view only a detour much
-longer than the move (`max_detour`, counted as a "detour" fallback) -> rotate in place towards
-the goal and report "no_path"; trajectory optimisation failed -> track the OMPL path with a plain time
+longer than the move (`max_detour`, counted as a "detour" fallback) -> plan once more without
+the map's weak cells near the straight line (`weak_drop`), else rotate in place towards the
+goal and report "no_path"; trajectory optimisation failed -> track the OMPL path with a plain time
 parametrisation (counted as a "trajopt" fallback); MPC solver failure -> its IPOPT fallback
 (counted by the MPC), then stop; contact -> mark it on the map (`contact_mark_deg`), stop,
 back off, integrate a view, replan (at most `max_replans`); stuck (no progress) -> back off,
