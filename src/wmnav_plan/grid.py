@@ -59,6 +59,17 @@ def densify(path: np.ndarray, spacing: float) -> np.ndarray:
     return np.vstack([path[:1], path[idx] + frac[:, None] * seg[idx]])
 
 
+def nearest_on_segment(xs, ys, a: tuple[float, float], b: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """For world points (xs, ys) (arrays or scalars), the nearest points (cx, cy) of the
+    segment a -> b (a itself when the segment has no length), arrays of their shape."""
+    px, py = np.asarray(xs, float), np.asarray(ys, float)
+    (ax, ay), (bx, by) = a, b
+    dx, dy = bx - ax, by - ay
+    n2 = dx * dx + dy * dy
+    t = np.clip(((px - ax) * dx + (py - ay) * dy) / n2, 0.0, 1.0) if n2 > 1e-12 else np.zeros(px.shape)
+    return ax + t * dx, ay + t * dy
+
+
 def polyline_length(path: np.ndarray) -> float:
     """Length of a polyline (M, 2), metres (0 for fewer than two points)."""
     path = np.asarray(path, dtype=float).reshape(-1, 2)

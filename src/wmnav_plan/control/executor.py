@@ -257,7 +257,7 @@ class OptimisingExecutor:
             for k in np.flatnonzero(~ok):
                 self.weak_dropped = ((p.x, p.y), (float(pts[k, 0]), float(pts[k, 1])))
                 try:
-                    if self._weak_cells().any():
+                    if self._weak_cells().any():  # else the grid is the one above
                         ok[k] = self.planner.reachable(self.grid(tuple(pts[k])), (p.x, p.y), pts[k:k + 1])[0]
                 finally:
                     self.weak_dropped = None

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from wmnav_plan.grid import GridFrame, Gridded
+from wmnav_plan.grid import GridFrame, Gridded, nearest_on_segment
 from wmnav_plan.interfaces import CameraSpec, CameraView, Pose2D, RobotSpec, wrap_angle
 from wmnav_plan.perception.depth import join_neighbours, unproject
 
@@ -350,11 +350,8 @@ class OccupancyMap(Gridded):
         if len(ii) == 0:
             return out
         xs, ys = self.frame.centres(ii, jj)
-        (ax, ay), (bx, by) = a, b
-        dx, dy = bx - ax, by - ay
-        n2 = dx * dx + dy * dy
-        t = np.clip(((xs - ax) * dx + (ys - ay) * dy) / n2, 0.0, 1.0) if n2 > 1e-12 else np.zeros(len(xs))
-        near = np.hypot(xs - (ax + t * dx), ys - (ay + t * dy)) <= width
+        cx, cy = nearest_on_segment(xs, ys, a, b)
+        near = np.hypot(xs - cx, ys - cy) <= width
         out[ii[near], jj[near]] = True
         return out
 
@@ -495,12 +492,14 @@ class OccupancyMap(Gridded):
         if self._state.size == 0:
             return self._inflated.copy()
         kernel, base = self._kernel, self._inflated
-        if drop is not None and not (drop & (self._state == OCCUPIED)).any():
-            drop = None
         occ = None
         if margin is not None or edge > 0 or drop is not None:
-            occ = (self._state == OCCUPIED) if drop is None else (self._state == OCCUPIED) & ~drop
-            occ = occ.astype(np.uint8)
+            occupied = self._state == OCCUPIED
+            if drop is not None and (drop & occupied).any():
+                occupied &= ~drop
+            else:
+                drop = None
+            occ = occupied.astype(np.uint8)
         if margin is not None:
             kernel = self._inflation_kernel(margin)
         if margin is not None or drop is not None:

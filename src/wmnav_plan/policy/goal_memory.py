@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wmnav_plan.grid import nearest_on_segment
 from wmnav_plan.interfaces import Pose2D, wrap_angle
 from wmnav_plan.planning.grid_search import cell_distances
 
@@ -391,11 +392,8 @@ def nearest_part(cluster: GoalCluster, xs, ys) -> tuple[np.ndarray, np.ndarray]:
     gx, gy = cluster.point
     qx, qy = np.full(px.shape, gx), np.full(py.shape, gy)
     best = np.hypot(px - gx, py - gy)
-    for (ax, ay), (bx, by) in cluster.spans:
-        dx, dy = bx - ax, by - ay
-        n2 = dx * dx + dy * dy
-        t = np.clip(((px - ax) * dx + (py - ay) * dy) / n2, 0.0, 1.0) if n2 > 1e-12 else np.zeros(px.shape)
-        cx, cy = ax + t * dx, ay + t * dy
+    for a, b in cluster.spans:
+        cx, cy = nearest_on_segment(px, py, a, b)
         d = np.hypot(px - cx, py - cy)
         closer = d < best
         qx, qy, best = np.where(closer, cx, qx), np.where(closer, cy, qy), np.where(closer, d, best)
