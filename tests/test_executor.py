@@ -476,6 +476,19 @@ def test_looks_ahead_only_while_the_path_ahead_enters_unknown_space():
     assert robot.captures == 0
 
 
+def test_looks_ahead_while_the_path_ahead_passes_near_a_mapped_obstacle():
+    """A wall 0.38 m beside the path (inside the inflation radius + look_near_occupied) is
+    looked at again on the way; one 0.7 m away, or with look_near_occupied None, is not."""
+    near = OccupancyConfig().inflation_radius + ExecutorConfig().look_near_occupied
+    assert 0.38 < near < 0.65
+    robot, rep = _looking(open_map([(0.5, 0.38, 2.0, 0.5)]))
+    assert robot.captures >= 2 and rep.reached
+    robot, rep = _looking(open_map([(0.5, 0.38, 2.0, 0.5)]), look_near_occupied=None)
+    assert robot.captures == 0
+    robot, rep = _looking(open_map([(0.5, 0.7, 2.0, 0.8)]))
+    assert robot.captures == 0 and rep.looks_skipped >= 4
+
+
 def test_planning_keeps_off_the_unknown_continuation_of_a_mapped_wall_end():
     """A door frame mapped as a short wall stub ending in unknown cells (issue 13's first
     contact): with unknown_is_free the cells beside the stub's unknown continuation are

@@ -532,6 +532,16 @@ def test_unknown_near_looks_within_the_radius_and_off_the_map():
     assert omap().unknown_near(np.array([0.0]), np.array([0.0]), 0.1)  # nothing seen yet
 
 
+def test_occupied_near_points_looks_within_the_radius_on_the_map_only():
+    state = np.zeros((100, 100), np.int8)  # 5 x 5 m from (0, 0), all free ...
+    state[40:60, 80:] = 1  # ... but a block at x >= 4 m, 2 <= y < 3 occupied
+    m = OccupancyMap.from_layout(state, (0.0, 0.0))
+    assert m.occupied_near_points(np.array([1.0, 3.6]), np.array([2.5, 2.5]), 0.5)
+    assert not m.occupied_near_points(np.array([1.0, 3.6]), np.array([2.5, 2.5]), 0.3)
+    assert not m.occupied_near_points(np.array([1.0]), np.array([-0.2]), 0.3)  # off the map: not occupied
+    assert not m.occupied_near_points(np.array([]), np.array([]), 0.5)
+
+
 def _bench() -> None:
     """Median integrate() time per view size and stride: `python tests/test_occupancy.py --bench`."""
     import statistics

@@ -7,8 +7,9 @@ at the edge of what was seen, and the camera's blind disc around the robot (abou
 looks ahead while it drives: every `recheck_s` it captures the forward view, integrates it,
 and replans if the rest of its path now crosses an inflated obstacle. With `look_into_unknown`
 (the default) it captures only when the rest of its path (within the camera's mapping range)
-passes within the inflation radius of unknown cells: through space already mapped a new view
-would only repeat what the map holds (each skipped capture is counted in the report).
+passes within the inflation radius of unknown cells, or near an occupied one
+(`look_near_occupied`): through open space already mapped a new view would only repeat what
+the map holds (each skipped capture is counted in the report).
 
 The unseen rest of a mapped obstacle (off by default, see the field): unknown cells within
 `plan_unknown_edge` of an occupied cell count as occupied for planning. A door frame or wall end mapped as a few occupied cells
@@ -84,7 +85,16 @@ class ExecutorConfig:
     """Capture and integrate the forward view this often while driving, seconds (None = off)."""
     look_into_unknown: bool = True
     """At a recheck, capture only when the rest of the path enters unknown space (see module
-    docstring); False = capture at every recheck."""
+    docstring), or passes near a mapped obstacle (look_near_occupied); False = capture at
+    every recheck."""
+    look_near_occupied: float | None = 0.15
+    """With look_into_unknown, also capture at a recheck when the rest of the path (within the
+    camera's mapping range) passes within the inflation radius + this of an occupied cell,
+    metres (None = only into unknown space). The map placed that obstacle at the pose estimate
+    of the view that saw it, and a later fix may have moved the estimate: 5 degrees of heading
+    error (the fixes' noise is 3) put a door frame 1.5 m ahead 0.19 m to one side, and the
+    robot, its estimate corrected on the way, grazed the frame where the map had room
+    (generated episode 35, with only the skipped looks: a look from nearer re-measures it)."""
     contact_mark_deg: float | None = 45.0
     """A contact while tracking marks the cells on the footprint's rim within this of the
     direction of motion occupied, degrees (None = off): what was touched may be invisible to
@@ -496,7 +506,7 @@ class OptimisingExecutor:
                     return "stuck"
             if d.time >= next_look:
                 next_look = d.time + cfg.recheck_s
-                if cfg.look_into_unknown and self.weak_dropped is None and not self._path_enters_unknown(ref, d.time - t_start):
+                if cfg.look_into_unknown and self.weak_dropped is None and not self._worth_a_look(ref, d.time - t_start):
                     rep.looks_skipped += 1
                     continue
                 if self._recheck(ref, d.time - t_start, rep):
@@ -527,10 +537,15 @@ class OptimisingExecutor:
         r = np.hypot(pts[:, 0] - p.x, pts[:, 1] - p.y)
         return pts[(r > 0.2) & (r <= reach)]
 
-    def _path_enters_unknown(self, ref, tau: float) -> bool:
+    def _worth_a_look(self, ref, tau: float) -> bool:
+        """Whether the rest of the path within the camera's mapping range enters unknown space
+        or passes near an occupied cell (see look_into_unknown, look_near_occupied)."""
         occ = self.occupancy
         pts = self._rest_of_path(ref, tau, occ.config.max_range)
-        return occ.unknown_near(pts[:, 0], pts[:, 1], occ.config.inflation_radius)
+        if occ.unknown_near(pts[:, 0], pts[:, 1], occ.config.inflation_radius):
+            return True
+        near = self.config.look_near_occupied
+        return near is not None and occ.occupied_near_points(pts[:, 0], pts[:, 1], occ.config.inflation_radius + near)
 
     def _path_blocked(self, ref, tau: float) -> bool:
         """Whether the rest of the reference now crosses an inflated obstacle (ignoring the

@@ -409,11 +409,21 @@ class OccupancyMap(Gridded):
     def unknown_near(self, xs: np.ndarray, ys: np.ndarray, radius: float) -> bool:
         """Whether any cell with its centre within `radius` metres of a cell holding one of the
         world points (xs, ys) is unknown (cells off the map count as unknown)."""
+        return self._state_near(xs, ys, radius, UNKNOWN)
+
+    def occupied_near_points(self, xs: np.ndarray, ys: np.ndarray, radius: float) -> bool:
+        """Whether any cell with its centre within `radius` metres of a cell holding one of the
+        world points (xs, ys) is occupied (cells off the map are not)."""
+        return self._state_near(xs, ys, radius, OCCUPIED)
+
+    def _state_near(self, xs: np.ndarray, ys: np.ndarray, radius: float, value: int) -> bool:
+        """unknown_near / occupied_near_points: a cell in state `value` near the points (off the
+        map and before the first view count as unknown)."""
         xs, ys = np.asarray(xs, dtype=float).ravel(), np.asarray(ys, dtype=float).ravel()
         if len(xs) == 0:
             return False
         if self._frame is None:
-            return True
+            return value == UNKNOWN
         di, dj = _disc_offsets(max(radius, 0.0) / self.resolution)
         i0, j0 = self.cells(xs, ys)
         cells = np.unique(i0 * (1 << 32) + j0)  # path samples share cells: look each up once
@@ -421,9 +431,9 @@ class OccupancyMap(Gridded):
         jj = (cells - ((cells >> 32) << 32))[:, None] + dj[None, :]
         h, w = self.shape
         inb = (ii >= 0) & (ii < h) & (jj >= 0) & (jj < w)
-        if not inb.all():
+        if not inb.all() and value == UNKNOWN:
             return True
-        return bool(np.any(self._state[ii, jj] == UNKNOWN))
+        return bool(np.any(self._state[ii[inb], jj[inb]] == value))
 
     def occupied_near(self, x: float, y: float, radius: float, with_unknown: bool = False,
                       unknown_edge: float = 0.0) -> np.ndarray:
