@@ -388,3 +388,32 @@ def test_the_stacks_nearest_frontier_is_found_on_the_map_inflated_as_the_executo
     assert stack.occupancy.inflation_margin == pytest.approx(0.10)
     stack.executor.action_ended((0.0, 0.0), (0.5, 0.0))  # it moved: plans as configured again
     assert stack.executor.planning_margin is None and stack.nearest_frontier() is None
+
+
+def test_once_squeezed_a_small_frontier_group_counts_when_no_usual_one_is_reachable():
+    """A walled room, all seen but one unknown cell 1 m from the robot: its four free
+    neighbours are a frontier group below nearest_frontier's usual 8 cells, so there is no
+    frontier. After three actions that left the robot in place (the executor squeezed) the
+    small group is the target; squeezed_frontier_cells None keeps the usual size."""
+    from wmnav_plan.perception.occupancy import UNKNOWN, OccupancyMap
+
+    state = np.full((80, 80), UNKNOWN, dtype=np.int8)  # 4 x 4 m from (-2, -2)
+    state[16:64, 16:64] = OCCUPIED
+    state[20:60, 20:60] = FREE  # the room, walled 0.2 m thick
+    state[40, 50] = UNKNOWN  # one unseen cell at (0.525, 0.025), 1 m from the robot at (-0.5, 0)
+    for small in (1, None):
+        robot = KinematicRobot(Pose2D(-0.5, 0.0, 0.0))
+        stack = StackConfig(execution=ExecutorConfig(recheck_s=None), squeezed_frontier_cells=small).build(
+            robot, first_step(Pose2D(-0.5, 0.0, 0.0)))
+        stack.occupancy = stack.executor.occupancy = OccupancyMap.from_layout(state, (-2.0, -2.0))
+        assert stack.nearest_frontier() is None
+        for _ in range(3):
+            stack.executor.action_ended((-0.5, 0.0), (-0.5, 0.0))
+        assert stack.executor.squeezed
+        got = stack.nearest_frontier()
+        if small is None:
+            assert got is None
+        else:
+            assert got is not None and math.dist(got, (0.525, 0.025)) < 0.1
+    with pytest.raises(ValueError, match="squeezed_frontier_cells"):
+        StackConfig(squeezed_frontier_cells=0)

@@ -38,6 +38,8 @@ class NaiveExecutor:
 
     planning_margin = None
     """The naive executor plans nothing (OptimisingExecutor.planning_margin)."""
+    squeezed = False
+    """Nor squeezes (OptimisingExecutor.squeezed)."""
 
     def reachable(self, goals) -> np.ndarray:
         """bool (N,): all True (the naive executor drives without a map or a plan)."""

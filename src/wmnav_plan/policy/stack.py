@@ -57,6 +57,14 @@ class StackConfig:
     enclosed_min_cells: int = 20
     """See enclosed_margin: smaller frontier groups (a gap behind furniture) do not count,
     cells."""
+    squeezed_frontier_cells: int | None = 1
+    """nearest_frontier's smallest group while the executor plans squeezed (the robot has
+    stood still for ExecutorConfig.squeeze_stall actions) and no group of the usual size is
+    reachable, cells (None = the usual size always): the way out of a pocket can show as a few
+    frontier cells where the unknown beyond it meets the free cells only at a corner. In
+    ProcTHOR h0033 (benchmark episode 28) the robot, walled in at the squeeze margin by
+    furniture on three sides, turned in place 10 times in a row while a 0.1 m corridor led to
+    6 such cells."""
 
     def __post_init__(self) -> None:
         if self.executor not in EXECUTORS:
@@ -65,6 +73,8 @@ class StackConfig:
             raise ValueError(f"enclosed_margin must be >= 0 or None, got {self.enclosed_margin}")
         if self.enclosed_min_cells < 1:
             raise ValueError(f"enclosed_min_cells must be >= 1, got {self.enclosed_min_cells}")
+        if self.squeezed_frontier_cells is not None and self.squeezed_frontier_cells < 1:
+            raise ValueError(f"squeezed_frontier_cells must be >= 1 or None, got {self.squeezed_frontier_cells}")
 
     def build(self, robot: Robot, first: StepResult, start_guess: Pose2D | None = None,
               on_tick: Callable[[StepResult], None] | None = None, driver_cls: type[Driver] = Driver,
@@ -87,7 +97,8 @@ class StackConfig:
         else:
             executor = NaiveExecutor(driver, self.naive)
         return NavStack(robot, ekf, occ, driver, executor, enclosed_margin=self.enclosed_margin,
-                        enclosed_min_cells=self.enclosed_min_cells)
+                        enclosed_min_cells=self.enclosed_min_cells,
+                        squeezed_frontier_cells=self.squeezed_frontier_cells)
 
 
 @dataclass
@@ -105,6 +116,8 @@ class NavStack:
     """See StackConfig.enclosed_margin."""
     enclosed_min_cells: int = 20
     """See StackConfig.enclosed_min_cells."""
+    squeezed_frontier_cells: int | None = None
+    """See StackConfig.squeezed_frontier_cells."""
 
     @property
     def pose(self) -> Pose2D:
@@ -168,18 +181,23 @@ class NavStack:
         """World (x, y) of the nearest frontier group the robot can reach from the pose
         estimate (policy.frontier.nearest_frontier), on the map inflated as the executor
         plans now (its squeeze margin once the robot has stood still a while: a frontier
-        the configured inflation closes off is then reachable, as the executor's plans are),
+        the configured inflation closes off is then reachable, as the executor's plans are;
+        then also a smaller group, StackConfig.squeezed_frontier_cells, when no usual one is),
         or None."""
         occ, p = self.occupancy, self.pose
         margin = self.executor.planning_margin
-        if margin is None or margin == occ.inflation_margin:
-            return nearest_frontier(occ, p.x, p.y)
+        small = self.squeezed_frontier_cells if self.executor.squeezed else None
         own = occ.inflation_margin
-        occ.set_inflation_margin(margin)
+        if margin is not None and margin != own:
+            occ.set_inflation_margin(margin)
         try:
-            return nearest_frontier(occ, p.x, p.y)
+            target = nearest_frontier(occ, p.x, p.y)
+            if target is None and small is not None:
+                target = nearest_frontier(occ, p.x, p.y, min_size=small)
+            return target
         finally:
-            occ.set_inflation_margin(own)
+            if occ.inflation_margin != own:
+                occ.set_inflation_margin(own)
 
     def reachable(self, points) -> np.ndarray:
         """bool (N,): which world points (N, 2) the executor can plan to from the pose
