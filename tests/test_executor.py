@@ -610,7 +610,7 @@ def test_after_two_actions_that_left_the_robot_in_place_planning_ignores_the_pre
     assert grid_cell(never.grid())
 
 
-def _door_with_a_post_seen_from_afar(post_is_there: bool, **cfg):
+def _door_with_a_post_seen_from_afar(post_is_there: bool, robot_x: float = -2.4, **cfg):
     """A wall across the map at x = 2.0-2.1 with a 1 m door (y -0.5..0.5), on the map from a
     prior (strong evidence); a post 6 cm wide in the middle of the door, seen once from 4.4 m
     (weak: the map's inflation closes the door with it). The robot, 4.4 m before the door,
@@ -630,7 +630,7 @@ def _door_with_a_post_seen_from_afar(post_is_there: bool, **cfg):
 
     occ.integrate(view_of(Scene(None, walls + [post]), SMALL, start), start)
     assert occ.weak[occ.to_cell(2.02, 0.0)] and occ.state[occ.to_cell(2.02, 1.0)] == 1 and not occ.weak[occ.to_cell(2.02, 1.0)]
-    robot = SeeingRobot(start, Scene(None, walls + ([post] if post_is_there else [])))
+    robot = SeeingRobot(Pose2D(robot_x, 0.0, 0.0), Scene(None, walls + ([post] if post_is_there else [])))
     ekf = PoseEKF()
     ekf.reset(robot.pose, 0.01, 0.01)
     ex = OptimisingExecutor(Driver(robot, ekf), occ, ExecutorConfig(recheck_s=0.5, **cfg))
@@ -651,6 +651,21 @@ def test_a_door_closed_only_by_a_cell_seen_from_afar_is_driven_through_when_noth
     assert not ex.reachable([(2.8, 0.0)])[0]
     rep = ex.execute(PolarAction(5.2, 0.0))
     assert rep.reason == "no_path" and "weak_dropped" not in rep.fallbacks and robot.pose.x < -2.3
+
+
+def test_a_weak_cell_too_near_for_a_view_to_verify_is_not_dropped():
+    """0.4 m before the post (within the camera's min_depth), seen only from afar, it stays:
+    no view could show it, and the move through the door has no path. 1.5 m before it, it is
+    dropped as from 4.4 m."""
+    assert 2.02 - 1.6 < SMALL.min_depth < 2.02 - 0.5
+    ex, robot, _, _ = _door_with_a_post_seen_from_afar(False, robot_x=1.6)
+    assert not ex.reachable([(2.8, 0.0)])[0]
+    rep = ex.execute(PolarAction(1.2, 0.0))
+    assert rep.reason == "no_path" and rep.collisions == 0 and robot.pose.x < 1.65
+    ex, robot, _, _ = _door_with_a_post_seen_from_afar(False, robot_x=0.5)
+    assert ex.reachable([(2.8, 0.0)])[0]
+    rep = ex.execute(PolarAction(2.3, 0.0))
+    assert rep.reached and rep.fallbacks.get("weak_dropped") == 1, (rep.reason, rep.detail)
 
 
 def test_a_post_seen_from_afar_and_then_from_close_by_stops_the_move_before_it():

@@ -136,7 +136,11 @@ class ExecutorConfig:
     looks at every recheck, so a close view that shows one is real blocks the path again. One cell
     seen once from 4.4 m (log-odds +0.29, never seen again) closed a 1 m door at the map's
     inflation, and nine moves through it were refused as 31-33 m detours (generated episode
-    6 of the benchmark: the goal beyond the door was never reached)."""
+    6 of the benchmark: the goal beyond the door was never reached). Weak cells nearer to the
+    robot than the camera's min_depth stay: no view shows them, where the panorama just taken
+    has looked at the others from here (ProcTHOR h0049: a door frame 0.3-0.45 m away, seen
+    only from afar, was dropped and touched; keeping also those within min_depth + the
+    inflation radius lost generated episode 22 again)."""
     max_detour: float | None = 2.0
     """A move to a marker in view (not PolarAction.approach) whose plan is longer than this
     times the straight distance to the goal plus detour_slack is not driven (outcome
@@ -446,7 +450,15 @@ class OptimisingExecutor:
         if self.weak_dropped is None:
             return None
         a, b = self.weak_dropped
-        return self.occupancy.weak_near(a, b, self.occupancy.config.inflation_radius + self.config.weak_drop)
+        occ = self.occupancy
+        cells = occ.weak_near(a, b, occ.config.inflation_radius + self.config.weak_drop)
+        if cells.any():  # keep those no view can verify (see weak_drop)
+            keep = self.driver.robot.camera.min_depth
+            ii, jj = np.nonzero(cells)
+            xs, ys = occ.frame.centres(ii, jj)
+            near = np.hypot(xs - a[0], ys - a[1]) <= keep
+            cells[ii[near], jj[near]] = False
+        return cells
 
     def _turn_first(self, path: np.ndarray, rep: ExecutionReport) -> bool:
         """Turn in place towards the path's initial direction if it is more than
