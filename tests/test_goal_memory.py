@@ -263,28 +263,6 @@ def test_a_sight_line_grazing_a_door_jamb_is_not_in_the_success_region(offset):
     assert in_success_region(narrow, grazing, occ)
 
 
-def test_the_sight_band_narrows_towards_the_robot():
-    """A chair back (tall) 0.4 m ahead of the robot and 0.175 m beside a clear line to a
-    target 2 m away leaves the target in sight: the band is 0.05 m wide either side at the
-    robot and 0.2 m at the target. The same post 0.35 m before the target (past the
-    los_clearance the object itself may fill) blocks it, and so does the post near the robot
-    with the band of full width."""
-    def scene(post_x):
-        state = np.zeros((60, 80), np.int8)
-        i, j = int(round((0.17 + 1.5) / 0.05)), int(round((post_x + 1.0) / 0.05))
-        state[i:i + 2, j:j + 1] = 1  # y 0.175-0.275 (its near edge 0.175 from the line), 5 cm in x
-        return OccupancyMap.from_layout(state, (-1.0, -1.5), OccupancyConfig(inflation_margin=0.0))
-
-    robot, target = (0.0, 0.0), (2.0, 0.0)
-    for post_x, cfg, seen in ((0.4, GoalMemoryConfig(), True), (1.65, GoalMemoryConfig(), False),
-                              (0.4, GoalMemoryConfig(sight_halfwidth_robot=0.2), False)):
-        mem = GoalMemory(cfg)
-        mem.add(target, 0, seen_from=robot)
-        occ = scene(post_x)
-        assert occ.state[occ.to_cell(post_x + 0.02, 0.2)] == 1
-        assert target_in_sight(mem, occ, *robot, at=target) is seen, (post_x, cfg.sight_halfwidth_robot)
-
-
 def test_the_sight_band_never_fails_at_the_robot_beside_a_wall():
     """A robot as close to a wall as the inflated map lets it (inflation radius), looking along
     the wall at a target 0.7 m ahead: the band's parallel on the wall side stays clear."""
@@ -427,12 +405,11 @@ def _stub_scene(sighted: bool = True):
     """5 cm cells, x -1..3, y -1.5..1.5 (off the origin): the target at (1.5, 0), seen from
     close by (1.2, 0); a tall stub (a stray mark) at x 1.15-1.20, y 0.15-0.25, beside the
     straight approach's end (0.95, 0), which stays reachable (robot radius, no margin) but
-    sees the target only through the stub (the sight band here is 0.2 m either side along
-    its length: sight_halfwidth_robot = sight_halfwidth)."""
+    sees the target only through the stub (the sight band is 0.2 m either side)."""
     state = np.zeros((60, 80), np.int8)
     state[33:35, 43:44] = 1
     occ = OccupancyMap.from_layout(state, _at(-1.0, -1.5), OccupancyConfig(inflation_margin=0.0))
-    mem = GoalMemory(GoalMemoryConfig(sighted_end=sighted, sight_halfwidth_robot=0.2))
+    mem = GoalMemory(GoalMemoryConfig(sighted_end=sighted))
     mem.add(_at(1.5, 0.0), 0, seen_from=_at(1.2, 0.0))
     return occ, mem
 

@@ -117,13 +117,6 @@ class GoalMemoryConfig:
     extends beside and towards the robot; a sight line grazing a wall corner (a door jamb)
     leaves the object's near part hidden behind it, outside the success region (which
     needs its nearest part in sight)."""
-    sight_halfwidth_robot: float = 0.05
-    """... narrowing linearly to this at the robot's end, metres (at most sight_halfwidth):
-    the robot's place is known to the pose estimate's error (about 0.03 m rms), where the
-    band's width is for the object's extent beside its located point. Parallels of full width
-    met the back of the next chair at a table 0.4 m from the robot, 0.2 m beside a clear
-    centre line to the chair's nearest part 0.7 m away, and the robot never stopped
-    (seed-1 ProcTHOR 1, benchmark 41: out of steps 0.00 and 0.05 m from Habitat's region)."""
 
     @property
     def stop_distance(self) -> float:
@@ -556,8 +549,8 @@ def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float,
     wall, would otherwise count as seen through the wall from behind), not behind the line
     of its spans (`behind_spans`, span_side_tolerance), and `line_of_sight`
     over low furniture (obstacles below `sight_height`, default the config's) holds on the
-    segment to that part and on the band's two edges (sight_halfwidth either side at the
-    target, sight_halfwidth_robot at the robot). False without a target."""
+    segment to that part and on its parallels sight_halfwidth either side. False without a
+    target."""
     t = memory.target
     if t is None:
         return False
@@ -570,11 +563,9 @@ def target_in_sight(memory: GoalMemory, occupancy, x: float, y: float,
     blocked = blocked_on(occupancy, cfg.sight_height if sight_height is None else sight_height)
     d = math.hypot(gx - x, gy - y)
     nx, ny = ((y - gy) / d, (gx - x) / d) if d > 1e-9 else (0.0, 0.0)
-    near = min(cfg.sight_halfwidth_robot, cfg.sight_halfwidth)
-    return all(line_of_sight(blocked, x + k * near * nx, y + k * near * ny,
-                             gx + k * cfg.sight_halfwidth * nx, gy + k * cfg.sight_halfwidth * ny,
-                             cfg.los_clearance, 0.5 * occupancy.resolution)
-               for k in (0.0, 1.0, -1.0))
+    return all(line_of_sight(blocked, x + s * nx, y + s * ny, gx + s * nx, gy + s * ny, cfg.los_clearance,
+                             0.5 * occupancy.resolution)
+               for s in (0.0, cfg.sight_halfwidth, -cfg.sight_halfwidth))
 
 
 def behind_spans(cluster: GoalCluster, x: float, y: float, tolerance: float) -> bool:
@@ -617,7 +608,7 @@ def blocked_on(occupancy, min_height: float = -np.inf):
 def in_success_region(memory: GoalMemory, pose: Pose2D, occupancy) -> bool:
     """The stop rule: the target has been seen from close by, and its nearest part
     (`nearest_part`) is within stop_distance of the pose and in sight (`target_in_sight`:
-    over low furniture, a band 2 * sight_halfwidth wide at the target, narrower at the robot)."""
+    over low furniture, a band 2 * sight_halfwidth wide)."""
     t = memory.target
     if t is None:
         return False
