@@ -117,7 +117,8 @@ class GoalMemoryConfig:
     extends beside and towards the robot; a sight line grazing a wall corner (a door jamb)
     leaves the object's near part hidden behind it, outside the success region (which
     needs its nearest part in sight). A band narrowing to 0.05 m at the robot (its place is
-    known to the pose error) was measured and not kept (bench/results/f_frontier_02c1456_all):
+    known to the pose error) was measured and not kept
+    (bench/results/f_frontier_c7f4a9e_narrow_band_all):
     it won the two episodes where a chair back 0.4 m from the robot, 0.2 m beside a clear
     centre line, kept the robot from ever stopping (seed-1 ProcTHOR 1, benchmark 41), and lost
     two as false stops 0.15-0.30 m outside Habitat's region with the same geometry (benchmark
