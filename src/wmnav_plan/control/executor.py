@@ -451,14 +451,9 @@ class OptimisingExecutor:
             return None
         a, b = self.weak_dropped
         occ = self.occupancy
-        cells = occ.weak_near(a, b, occ.config.inflation_radius + self.config.weak_drop)
-        if cells.any():  # keep those no view can verify (see weak_drop)
-            keep = self.driver.robot.camera.min_depth
-            ii, jj = np.nonzero(cells)
-            xs, ys = occ.frame.centres(ii, jj)
-            near = np.hypot(xs - a[0], ys - a[1]) <= keep
-            cells[ii[near], jj[near]] = False
-        return cells
+        # the cells nearer than min_depth stay: no view can verify them (see weak_drop)
+        return occ.weak_near(a, b, occ.config.inflation_radius + self.config.weak_drop,
+                             beyond=self.driver.robot.camera.min_depth)
 
     def _turn_first(self, path: np.ndarray, rep: ExecutionReport) -> bool:
         """Turn in place towards the path's initial direction if it is more than

@@ -341,9 +341,10 @@ class OccupancyMap(Gridded):
         (seen as obstacles only from afar, and as little as one close view gives)."""
         return (self._state == OCCUPIED) & (self._logodds < self.config.weak_logodds)
 
-    def weak_near(self, a: tuple[float, float], b: tuple[float, float], width: float) -> np.ndarray:
+    def weak_near(self, a: tuple[float, float], b: tuple[float, float], width: float,
+                  beyond: float = 0.0) -> np.ndarray:
         """bool (H, W): the `weak` cells whose centres lie within `width` metres of the segment
-        a -> b (world x, y)."""
+        a -> b (world x, y), and farther than `beyond` metres from a."""
         weak = self.weak
         out = np.zeros(weak.shape, dtype=bool)
         ii, jj = np.nonzero(weak)
@@ -352,6 +353,8 @@ class OccupancyMap(Gridded):
         xs, ys = self.frame.centres(ii, jj)
         cx, cy = nearest_on_segment(xs, ys, a, b)
         near = np.hypot(xs - cx, ys - cy) <= width
+        if beyond > 0.0:
+            near &= np.hypot(xs - a[0], ys - a[1]) > beyond
         out[ii[near], jj[near]] = True
         return out
 
@@ -417,8 +420,9 @@ class OccupancyMap(Gridded):
         return self._state_near(xs, ys, radius, OCCUPIED)
 
     def _state_near(self, xs: np.ndarray, ys: np.ndarray, radius: float, value: int) -> bool:
-        """unknown_near / occupied_near_points: a cell in state `value` near the points (off the
-        map and before the first view count as unknown)."""
+        """unknown_near / occupied_near_points: whether a cell in state `value` lies near the
+        points (cells off the map, and every cell before the first view, count as unknown and
+        as not occupied)."""
         xs, ys = np.asarray(xs, dtype=float).ravel(), np.asarray(ys, dtype=float).ravel()
         if len(xs) == 0:
             return False
